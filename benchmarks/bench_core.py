@@ -5,8 +5,8 @@ measured in the same run, and throughput / peak memory on a synthetic one-hour 6
     .venv/bin/python benchmarks/bench_core.py            # everything (about 2-4 minutes)
     .venv/bin/python benchmarks/bench_core.py --quick    # 10-minute throughput take instead of one hour
 
-Accuracy: the CMU clips in ../shared/data/mocap/cmu give the true effectors (core.formats.bvh.cmu_effectors);
-core.sample.cmu_stereo_capture projects them through a 1920x1080 rig ~4 m away with a 1.2 m baseline and mild
+Accuracy: the CMU clips in ../shared/data/mocap/cmu give the true effectors (core.formats.bvh.mocap_effectors);
+core.sample.mocap_stereo_capture projects them through a 1920x1080 rig ~4 m away with a 1.2 m baseline and mild
 distortion, adds 1 px noise, 2 % +-40 px outliers, 3 % dropouts and 0.3 s gaps in one camera. Errors are in mm in
 the capture's world, over every frame where the truth exists. Acceleration error: RMS of the difference of second
 differences (m/s^2). "final effectors" are forward kinematics of the solved channels for the default 1.75 m body,
@@ -53,7 +53,7 @@ def accel_error(est: np.ndarray, truth: np.ndarray, fps: float) -> float:
 
 
 def accuracy() -> list[dict]:
-    from core.sample import cmu_stereo_capture
+    from core.sample import mocap_stereo_capture
 
     rows = []
     for clip in CLIPS:
@@ -61,7 +61,7 @@ def accuracy() -> list[dict]:
         if not path.exists():
             print(f"skip {clip}: {path} not present")
             continue
-        cams, t2, truth = cmu_stereo_capture(path, seed=0)
+        cams, t2, truth = mocap_stereo_capture(path, seed=0)
         fps = truth.fps
         secs = len(truth.frames) / fps
         # the pipeline

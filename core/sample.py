@@ -551,15 +551,16 @@ def write_sample(out_dir, seconds: float = 8.0, fps: float = 60.0, seed: int = 0
     return paths
 
 
-def cmu_stereo_capture(bvh_path, seed: int = 0) -> tuple[list, Tracks2D, Tracks3D]:
-    """End-to-end harness: a real CMU clip seen by a synthetic stereo rig, with the issue's error recipe.
+def mocap_stereo_capture(bvh_path, fps: float | None = None, seed: int = 0,
+                         n_cameras: int = 2) -> tuple[list, Tracks2D, Tracks3D]:
+    """End-to-end harness: a real mocap clip (CMU, SFU) seen by a synthetic stereo rig, with the issue's error recipe.
 
-    The five effectors come from :func:`core.formats.bvh.cmu_effectors` (model frame, 120 fps). The
-    rig is :func:`fit_rig` with two 1920x1080 cameras, 60 degree horizontal field of view, 1.2 m
-    baseline, 1.2 m high, mild distortion, aimed at the centre of the take's bounding box and
-    starting 4 m in front of it, pushed back in 0.25 m steps until the whole take is in view of both
-    cameras. The 2-D tracks have 1 px noise, 2 % gross outliers up to 40 px, 3 % dropouts and three
-    0.3 s gaps in the second camera.
+    The five effectors come from :func:`core.formats.bvh.mocap_effectors` (model frame; at the clip's 120 fps, or
+    subsampled to ``fps``). The rig is :func:`fit_rig` with ``n_cameras`` 1920x1080 cameras, 60 degree horizontal
+    field of view, 1.2 m baseline, 1.2 m high, mild distortion, aimed at the centre of the take's bounding box and
+    starting 4 m in front of it, pushed back in 0.25 m steps until the whole take is in view of every camera. The
+    2-D tracks have 1 px noise, 2 % gross outliers up to 40 px, 3 % dropouts and three 0.3 s gaps in the second
+    camera.
 
     Returns
     -------
@@ -567,16 +568,17 @@ def cmu_stereo_capture(bvh_path, seed: int = 0) -> tuple[list, Tracks2D, Tracks3
     tracks2d : Tracks2D
         ``meta["rig"]`` = {"center", "distance"}, ``meta["truth"]`` = the :func:`project_capture` truth.
     truth : Tracks3D
-        The true effector positions, metres.
+        The true effector positions, metres (``meta`` as :func:`core.formats.bvh.mocap_effectors`: true body joints,
+        foot points).
     """
-    from .formats.bvh import cmu_effectors
+    from .formats.bvh import mocap_effectors
 
-    truth = cmu_effectors(bvh_path)
-    cams, rig = fit_rig(truth, n_cameras=2, distance=4.0, baseline=1.2, size=(1920, 1080), fov_deg=60.0,
+    truth = mocap_effectors(bvh_path, fps=fps)
+    cams, rig = fit_rig(truth, n_cameras=n_cameras, distance=4.0, baseline=1.2, size=(1920, 1080), fov_deg=60.0,
                         distortion="mild", height=1.2, seed=None)
     tracks, t2 = project_capture(cams, truth, noise_px=1.0, outlier_rate=0.02, outlier_px=40.0,
                                  dropout_rate=0.03, n_gaps=3, gap_s=0.3, gap_camera=1, seed=seed)
     tracks.meta["rig"] = rig
     tracks.meta["truth"] = t2
-    tracks.source = f"cmu_stereo_capture({Path(bvh_path).name}, seed={seed})"
+    tracks.source = f"mocap_stereo_capture({Path(bvh_path).name}, fps={truth.fps:g}, seed={seed})"
     return cams, tracks, truth

@@ -9,7 +9,7 @@ from support import shared_data
 from scipy.spatial.transform import Rotation
 
 from core.errors import FormatError
-from core.formats.bvh import (CMU_SCALE, Y_UP_TO_Z_UP, bvh_world_positions, cmu_effectors, read_bvh)
+from core.formats.bvh import (CMU_SCALE, Y_UP_TO_Z_UP, bvh_world_positions, mocap_effectors, read_bvh)
 from core.names import EFFECTORS
 
 TINY = """HIERARCHY
@@ -173,9 +173,9 @@ CLIPS = {"131_01": 994, "131_03": 1102, "01_01": 2751}
 
 
 @pytest.mark.parametrize("clip", sorted(CLIPS))
-def test_cmu_effectors_are_plausible(clip):
+def test_mocap_effectors_are_plausible(clip):
     path = shared_data("mocap", "cmu", f"{clip}.bvh")
-    tr = cmu_effectors(path)
+    tr = mocap_effectors(path)
     P = tr.points
     assert tr.fps == 120.0
     assert P.shape == (CLIPS[clip], 5, 3) and np.all(np.isfinite(P))
@@ -201,7 +201,7 @@ def test_cmu_model_frame_is_the_documented_transform(clip):
     """Rebuild the effectors from the FK in file units with meta's floor and yaw; check the facing
     with an independent joint pair (the hips)."""
     path = shared_data("mocap", "cmu", f"{clip}.bvh")
-    tr = cmu_effectors(path)
+    tr = mocap_effectors(path)
     b = read_bvh(path)
     j = [tr.meta["joints"][e] for e in EFFECTORS]
     hips = ("LeftHip", "RightHip") if "LeftHip" in b.names and "LeftUpLeg" not in b.names else ("LeftUpLeg",
@@ -222,4 +222,50 @@ def test_cmu_model_frame_is_the_documented_transform(clip):
 
 def test_cmu_drop_first_override():
     path = shared_data("mocap", "cmu", "01_01.bvh")
-    assert cmu_effectors(path, drop_first=False).points.shape[0] == 2752
+    assert mocap_effectors(path, drop_first=False).points.shape[0] == 2752
+
+
+# ------------------------------------------------------------------------------------- SFU clips, units, rates
+
+SFU = ("0005_2FeetJump001", "0005_JumpRope001", "0005_Jogging001", "0005_SideSkip001", "0007_Cartwheel001")
+
+
+@pytest.mark.parametrize("clip", SFU)
+def test_sfu_effectors_are_in_inches_and_plausible(clip):
+    path = shared_data("mocap", "sfu", f"{clip}.bvh")
+    tr = mocap_effectors(path)
+    assert tr.meta["unit"] == "inch" and tr.meta["scale"] == 0.0254
+    P = tr.points
+    assert tr.fps == 120.0 and np.all(np.isfinite(P))
+    # an adult: the head joint (base of the skull) well above the floor for most of the take, ankles near it
+    assert 1.2 < np.percentile(P[:, 0, 2], 75) < 1.9
+    assert 0.0 < np.percentile(P[:, 3:, 2], 10) < 0.2
+    # the true joints come along in the same frame: hands hang within an arm's length of their shoulders
+    body = tr.meta["body"]
+    for side in ("Left", "Right"):
+        arm = np.linalg.norm(P[:, 1 if side == "Left" else 2] - body[f"{side}Shoulder"], axis=1)
+        leg = np.linalg.norm(P[:, 3 if side == "Left" else 4] - body[f"{side}Hip"], axis=1)
+        assert arm.max() < 0.75 and 0.25 < np.median(arm)
+        assert leg.max() < 1.0 and 0.6 < np.median(leg)
+    # toes and heels: the foot points never go far below the floor
+    assert tr.meta["foot_points"][..., 2].min() > -0.05
+
+
+def test_cmu_units_are_detected():
+    tr = mocap_effectors(shared_data("mocap", "cmu", "131_01.bvh"))
+    assert tr.meta["unit"] == "CMU unit" and tr.meta["scale"] == CMU_SCALE
+    # the 131 naming trap: LeftShoulder is the upper-arm joint there (no LeftArm), LeftHip the thigh joint
+    assert {"LeftShoulder", "LeftHip", "LeftKnee", "LeftToe"} <= set(tr.meta["body"])
+
+
+@pytest.mark.parametrize("fps", [60.0, 30.0, 24.0])
+def test_subsampling_keeps_every_nth_frame(fps):
+    path = shared_data("mocap", "sfu", "0005_JumpRope001.bvh")
+    full = mocap_effectors(path)
+    sub = mocap_effectors(path, fps=fps)
+    step = int(120 / fps)
+    assert sub.fps == fps and sub.meta["step"] == step
+    np.testing.assert_array_equal(sub.frames, np.arange(sub.points.shape[0]))
+    np.testing.assert_allclose(sub.points, full.points[::step], atol=1e-12)
+    with pytest.raises(FormatError, match="subsample"):
+        mocap_effectors(path, fps=50.0)

@@ -27,9 +27,9 @@ from baselines import plain_dlt  # noqa: E402
 
 @pytest.fixture(scope="module")
 def cmu_walk():
-    from core.sample import cmu_stereo_capture
+    from core.sample import mocap_stereo_capture
 
-    cams, t2, truth = cmu_stereo_capture(shared_data("mocap", "cmu", "131_01.bvh"), seed=3)
+    cams, t2, truth = mocap_stereo_capture(shared_data("mocap", "cmu", "131_01.bvh"), seed=3)
     motion = solve(Capture(cameras=cams, tracks2d=t2, fps=truth.fps), default_body(1.75))
     return cams, t2, truth, motion
 

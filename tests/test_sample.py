@@ -12,7 +12,7 @@ from core.cameras import check_rig
 from core.errors import InputError
 from core.kinematics import BEND_SIGN, JointLimits, forward_kinematics
 from core.names import EFFECTORS
-from core.sample import (KINDS, bump, cmu_stereo_capture, limb_ik, make_motion, project_capture, sample_capture,
+from core.sample import (KINDS, bump, mocap_stereo_capture, limb_ik, make_motion, project_capture, sample_capture,
                          smootherstep, stereo_rig, write_sample)
 
 SAMPLE_DIR = ROOT / "samples" / "studio_take"
@@ -331,9 +331,9 @@ def test_bundled_sample_is_what_the_generator_makes():
 
 # --------------------------------------------------------------------------------- CMU harness
 
-def test_cmu_stereo_capture_keeps_the_walk_in_view():
+def test_mocap_stereo_capture_keeps_the_walk_in_view():
     path = shared_data("mocap", "cmu", "131_01.bvh")
-    cams, tr, truth = cmu_stereo_capture(path, seed=1)
+    cams, tr, truth = mocap_stereo_capture(path, seed=1)
     check_rig(cams)
     t2 = tr.meta["truth"]
     assert t2["visible"].all()                            # the whole take is in view of both cameras

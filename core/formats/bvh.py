@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""BVH reader: hierarchy, channels and motion, vectorised forward kinematics, CMU end effectors."""
+"""BVH reader: hierarchy, channels and motion, vectorised forward kinematics, mocap end effectors."""
 
 from __future__ import annotations
 
@@ -368,21 +368,44 @@ def bvh_world_positions(bvh: Bvh, joints=None) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------
-# CMU clips -> the five effectors in the model frame
+# mocap clips (CMU, SFU, any BVH with the usual joint names) -> the five effectors in the model frame
 # ---------------------------------------------------------------------------------------------
 
-CMU_EFFECTOR_JOINTS = (
+MOCAP_EFFECTOR_JOINTS = (
     ("Head", ("Head",)),
     ("LeftHand", ("LeftWrist", "LeftHand")),
     ("RightHand", ("RightWrist", "RightHand")),
     ("LeftFoot", ("LeftAnkle", "LeftFoot")),
     ("RightFoot", ("RightAnkle", "RightFoot")),
 )
-"""Effector -> candidate CMU joints, first present wins. The 131_* skeletons have LeftWrist/LeftAnkle
-(their LeftHand does not exist, 'lhand' is the palm); 01_01 has LeftHand/LeftFoot (its wrist and ankle)."""
+"""Effector -> candidate joints, first present wins. The CMU 131_* skeletons have LeftWrist/LeftAnkle
+(their LeftHand does not exist, 'lhand' is the palm); CMU 01_01 and the SFU (MotionBuilder) skeletons have
+LeftHand/LeftFoot (their wrist and ankle)."""
+
+MOCAP_BODY_JOINTS = (
+    ("LeftShoulder", ("LeftArm", "LeftShoulder")),
+    ("RightShoulder", ("RightArm", "RightShoulder")),
+    ("LeftElbow", ("LeftForeArm", "LeftElbow")),
+    ("RightElbow", ("RightForeArm", "RightElbow")),
+    ("LeftHip", ("LeftUpLeg", "LeftHip")),
+    ("RightHip", ("RightUpLeg", "RightHip")),
+    ("LeftKnee", ("LeftLeg", "LeftKnee")),
+    ("RightKnee", ("RightLeg", "RightKnee")),
+    ("LeftToe", ("LeftToeBase", "LeftToe")),
+    ("RightToe", ("RightToeBase", "RightToe")),
+)
+"""The other joints a test or benchmark compares with (true shoulders, elbows, hips, knees, toes); the naming trap
+of the CMU 131_* files (``LeftShoulder`` is the upper-arm joint, ``LeftHip`` the thigh joint) is why ``LeftArm`` and
+``LeftUpLeg`` come first: where they exist, ``LeftShoulder`` is the clavicle."""
 
 CMU_TPOSE_FIRST = ("01_01",)
 """CMU clips whose frame 0 is an added T-pose (not motion), by file stem."""
+
+UNIT_CANDIDATES = (("metre", 1.0), ("centimetre", 0.01), ("inch", 0.0254), ("CMU unit", CMU_SCALE))
+"""Length units a BVH file may be in (name, metres per unit), told apart by the skeleton's leg length."""
+
+LEG_LENGTH_M = 0.85
+"""A typical adult's leg (hip joint to ankle), metres: the unit that brings the file's leg nearest to it wins."""
 
 Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 """(x, y, z) Y-up -> (x, -z, y) Z-up: a rotation of +90 degrees about X (a proper rotation)."""
@@ -397,13 +420,46 @@ def _descendants(bvh: Bvh, j: int) -> list:
     return out
 
 
-def cmu_effectors(path: str | Path, drop_first: bool | None = None, scale: float = CMU_SCALE) -> Tracks3D:
-    """The five end effectors of a CMU BVH clip in the model frame (Z up, metres, floor z = 0, facing -Y).
+def _joint_map(bvh: Bvh, table, path: Path, required: bool = True) -> dict:
+    mapping = {}
+    for role, candidates in table:
+        hit = next((c for c in candidates if c in bvh.names), None)
+        if hit is None:
+            if required:
+                raise FormatError(f"no joint for {role} (looked for {', '.join(candidates)})", path=str(path))
+            continue
+        mapping[role] = hit
+    return mapping
+
+
+def bvh_unit_scale(bvh: Bvh, hip: str, ankle: str) -> tuple[float, str]:
+    """Metres per file unit, chosen among UNIT_CANDIDATES by the rest leg length (hip joint -> ankle)."""
+    chain = []
+    j = bvh.index(ankle)
+    stop = bvh.index(hip)
+    while j != stop and j >= 0:
+        chain.append(j)
+        j = int(bvh.parents[j])
+    if j != stop:
+        raise FormatError(f"joint '{ankle}' is not below '{hip}'", path=bvh.source or None)
+    leg = float(sum(np.linalg.norm(bvh.offsets[k]) for k in chain))
+    if not leg > 0:
+        raise FormatError("the skeleton's leg has no length", path=bvh.source or None)
+    name, scale = min(UNIT_CANDIDATES, key=lambda u: abs(np.log(leg * u[1] / LEG_LENGTH_M)))
+    return scale, name
+
+
+def mocap_effectors(path: str | Path, drop_first: bool | None = None, scale: float | None = None,
+                    fps: float | None = None) -> Tracks3D:
+    """The five end effectors of a mocap BVH clip (CMU, SFU, ...) in the model frame (Z up, metres, floor z = 0,
+    facing -Y).
 
     Steps:
 
     1. forward kinematics of the clip (file units, Y up);
-    2. Y up -> Z up by a +90 degree rotation about X (``(x, y, z) -> (x, -z, y)``), metres = value x ``scale``;
+    2. Y up -> Z up by a +90 degree rotation about X (``(x, y, z) -> (x, -z, y)``), metres = value x ``scale``
+       (default: the unit of UNIT_CANDIDATES that gives the skeleton a leg nearest LEG_LENGTH_M: CMU units for the
+       CMU clips, inches for the SFU clips);
     3. the floor: for every frame the lowest point of either foot chain (ankle, toe, toe End Site),
        then the 2nd percentile of that over the take (robust to a few bad frames; nothing else is
        subtracted) becomes z = 0. The foot effectors (ankles) therefore stand a few centimetres
@@ -411,45 +467,54 @@ def cmu_effectors(path: str | Path, drop_first: bool | None = None, scale: float
     4. a rotation about Z (about the world origin, no horizontal translation) so the actor faces -Y
        with +X its left at the start: the left direction is the median over the first second of
        ``(LeftHand - RightHand) + (LeftFoot - RightFoot)`` projected on the floor, and it is turned
-       onto +X.
+       onto +X;
+    5. with ``fps`` below the clip's rate, every n-th frame (n = clip fps / fps, a whole number) is kept and the
+       frames are renumbered 0, 1, 2, ... (a capture at that rate).
 
     Parameters
     ----------
     path : str or Path
-        A CMU BVH file (``../shared/data/mocap/cmu/*.bvh``).
+        A BVH file (``../shared/data/mocap/cmu/*.bvh``, ``../shared/data/mocap/sfu/*.bvh``).
     drop_first : bool, optional
         Drop frame 0 (an added T-pose). Default: True for the clips in ``CMU_TPOSE_FIRST`` (01_01).
-    scale : float
-        Metres per file unit.
+    scale : float, optional
+        Metres per file unit (default: detected, see step 2).
+    fps : float, optional
+        Frame rate to subsample to; it must divide the clip's rate (120 -> 60, 40, 30, 24, ...).
 
     Returns
     -------
     Tracks3D
-        ``frames`` are the BVH frame indices kept (01_01 starts at 1), ``fps`` = 1 / Frame Time.
-        ``meta`` holds ``joints`` (effector -> BVH joint), ``floor`` (the subtracted height, metres,
-        after the axis change), ``yaw_deg`` (the rotation about Z applied), ``scale``.
+        ``frames`` are the BVH frame indices kept (01_01 starts at 1; renumbered from 0 when subsampled), ``fps``
+        the rate. ``meta`` holds ``joints`` (effector -> BVH joint), ``floor`` (the subtracted height, metres,
+        after the axis change), ``yaw_deg`` (the rotation about Z applied), ``scale``, ``unit``, ``step`` (frames
+        of the clip per frame kept), ``foot_points`` (F, n, 3): every joint of both foot chains (ankles, toes, toe
+        ends), and ``body`` (dict of MOCAP_BODY_JOINTS role -> (F, 3)): the true shoulders, elbows, hips, knees and
+        toes, all in the same frame as ``points``.
     """
     p = Path(path)
     bvh = read_bvh(p)
     if drop_first is None:
         drop_first = p.stem in CMU_TPOSE_FIRST
-    mapping = {}
-    for eff, candidates in CMU_EFFECTOR_JOINTS:
-        hit = next((c for c in candidates if c in bvh.names), None)
-        if hit is None:
-            raise FormatError(f"no joint for effector {eff} (looked for {', '.join(candidates)})", path=str(p))
-        mapping[eff] = hit
+    mapping = _joint_map(bvh, MOCAP_EFFECTOR_JOINTS, p)
+    body_map = _joint_map(bvh, MOCAP_BODY_JOINTS, p, required=False)
+    unit = "given"
+    if scale is None:
+        if "LeftHip" not in body_map:
+            raise FormatError("cannot tell the length unit: no hip joint (give scale=)", path=str(p))
+        scale, unit = bvh_unit_scale(bvh, body_map["LeftHip"], mapping["LeftFoot"])
     foot_chain = sorted(set(_descendants(bvh, bvh.index(mapping["LeftFoot"])))
                         | set(_descendants(bvh, bvh.index(mapping["RightFoot"]))))
     eff_idx = [bvh.index(mapping[e]) for e in EFFECTORS]
+    body_idx = {role: bvh.index(name) for role, name in body_map.items()}
     P = bvh_world_positions(bvh)
     first = 1 if drop_first else 0
     if bvh.n_frames - first < 1:
         raise FormatError("the clip has no motion frames", path=str(p))
     P = P[first:] @ Y_UP_TO_Z_UP.T * scale
     floor = float(np.percentile(P[:, foot_chain, 2].min(axis=1), 2.0))
-    eff = P[:, eff_idx].copy()
-    eff[..., 2] -= floor
+    P[..., 2] -= floor
+    eff = P[:, eff_idx]
 
     n0 = max(1, min(eff.shape[0], int(round(bvh.fps))))
     left = (eff[:n0, 1] - eff[:n0, 2]) + (eff[:n0, 3] - eff[:n0, 4])
@@ -459,7 +524,20 @@ def cmu_effectors(path: str | Path, drop_first: bool | None = None, scale: float
     yaw = -yaw_left                                              # turn "left" onto +X
     c, s = np.cos(yaw), np.sin(yaw)
     Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    eff = eff @ Rz.T
+    P = P @ Rz.T
     frames = np.arange(first, bvh.n_frames)
-    return Tracks3D(frames=frames, points=eff, fps=bvh.fps, source=str(p),
-                    meta={"joints": mapping, "floor": floor, "yaw_deg": float(np.degrees(yaw)), "scale": scale})
+    rate = bvh.fps
+    step = 1
+    if fps is not None and fps != rate:
+        ratio = rate / float(fps)
+        step = int(round(ratio))
+        if not (fps > 0 and step >= 1 and abs(ratio - step) < 1e-6):
+            raise FormatError(f"cannot subsample {rate:g} fps to {fps:g} fps: the rate must divide the clip's",
+                              path=str(p))
+        P = P[::step]
+        frames = np.arange(P.shape[0])
+        rate = float(fps)
+    return Tracks3D(frames=frames, points=P[:, eff_idx].copy(), fps=rate, source=str(p),
+                    meta={"joints": mapping, "floor": floor, "yaw_deg": float(np.degrees(yaw)), "scale": scale,
+                          "unit": unit, "step": step, "foot_points": P[:, foot_chain].copy(),
+                          "body": {role: P[:, j].copy() for role, j in body_idx.items()}})
