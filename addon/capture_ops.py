@@ -167,14 +167,14 @@ def _output_dir(out_dir, sources: dict) -> Path:
 
 def _is_video(path) -> bool:
     """An existing file that is not an image (as core.calibrate.list_images decides)."""
-    from ..core.calibrate import IMAGE_SUFFIXES
+    from ..core.capture.calibrate import IMAGE_SUFFIXES
 
     p = Path(str(path))
     return p.is_file() and p.suffix.lower() not in IMAGE_SUFFIXES
 
 
 def _image_suffixes() -> tuple:
-    from ..core.calibrate import IMAGE_SUFFIXES
+    from ..core.capture.calibrate import IMAGE_SUFFIXES
 
     return IMAGE_SUFFIXES
 
@@ -182,7 +182,7 @@ def _image_suffixes() -> tuple:
 def make_board(kind: str, cols: int, rows: int, square_mm: float, marker_mm: float = 0.0,
                dictionary: str = BOARD_DICTIONARY, legacy: bool = False):
     """core.boards.Board from the UI's units (millimetres)."""
-    from ..core.boards import Board
+    from ..core.capture.boards import Board
 
     return Board(kind, int(cols), int(rows), float(square_mm) / 1000.0,
                  float(marker_mm) / 1000.0 if kind == "charuco" else 0.0, dictionary, bool(legacy))
@@ -247,7 +247,7 @@ def _scene_transaction(scene, camera_objects=()):
 
 def _first_file(source) -> tuple[str, int] | None:
     """(first image path, its frame key) of an image set, or None for a video."""
-    from ..core.calibrate import list_images
+    from ..core.capture.calibrate import list_images
 
     images = list_images(source)
     if not images:
@@ -357,7 +357,7 @@ def calibrate_cameras(scene, sources: dict, board, *, out_dir=None, every: int =
     core.errors.InputError (CalibrationError for a board that does not match, with the parameter to fix)
         The scene is left as it was; no file is written when the calibration fails.
     """
-    from ..core.calibrate import calibrate, write_calibration
+    from ..core.capture.calibrate import calibrate, write_calibration
     from . import importer
     from .progress import sub_range
 
@@ -423,7 +423,7 @@ def _ui_words():
 def _check_against_calibration(videos: dict, calibration) -> dict:
     """{name: core Camera} of the calibration; raises when a video's camera is not in it or has another size."""
     from ..core.formats import read_calibration
-    from ..core.track import video_info
+    from ..core.capture.track import video_info
 
     cams = {c.name: c for c in read_calibration(calibration)}
     for name, v in videos.items():
@@ -475,8 +475,8 @@ def track_markers(scene, videos: dict, markers=None, *, out_path=None, calibrati
     TrackOutcome
     """
     from ..core.formats.tracks2d import write_tracks2d_csv
-    from ..core.markers import MarkerSet
-    from ..core.track import track_videos
+    from ..core.capture.markers import MarkerSet
+    from ..core.capture.track import track_videos
     from .progress import sub_range
 
     _require_cv2()
@@ -511,7 +511,7 @@ def track_markers(scene, videos: dict, markers=None, *, out_path=None, calibrati
         lines.append(f"{name}: " + ", ".join(f"{e} {100 * rate[e]:.0f} %" for e in EFFECTORS))
     sync_info = {}
     if sync:
-        from ..core.sync import apply_offsets, estimate_offsets, format_offsets
+        from ..core.capture.sync import apply_offsets, estimate_offsets, format_offsets
 
         off = estimate_offsets(tracks, 0, max_lag or None)
         lines += format_offsets(off, tracks.cameras[0]).splitlines()
@@ -615,7 +615,7 @@ class ER_OT_track_markers(Operator):
         return _run(self, context, lambda: self._execute(context))
 
     def _execute(self, context):
-        from ..core.markers import MarkerSet
+        from ..core.capture.markers import MarkerSet
         from .progress import wm_progress
 
         s = _settings(context)

@@ -18,11 +18,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from core.boards import Board  # noqa: E402
-from core.calibrate import calibrate  # noqa: E402
-from core.markers import MarkerSet, render_markers, write_marker_video  # noqa: E402
+from core.capture.boards import Board  # noqa: E402
+from core.capture.calibrate import calibrate  # noqa: E402
+from core.capture.markers import MarkerSet, render_markers, write_marker_video  # noqa: E402
 from core.sample import fit_rig, make_motion  # noqa: E402
-from core.track import detect_markers, make_detector, track_videos  # noqa: E402
+from core.capture.track import detect_markers, make_detector, track_videos  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "stereo" / "opencv_chessboard"
 REF_BASELINE_MM = 83.6
@@ -91,7 +91,7 @@ def bench_rendered_video(size, side_m: float, label: str) -> None:
     true2d = np.stack([c.project(truth.points) for c in cams])
     err = np.linalg.norm(tracks.points - true2d, axis=-1)
     rate = np.isfinite(err).mean()
-    from core.triangulate import triangulate
+    from core.solve.triangulate import triangulate
 
     tri = triangulate(cams, tracks)
     e3 = np.linalg.norm(tri.points - truth.points, axis=-1) * 1000

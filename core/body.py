@@ -176,7 +176,7 @@ def standing_foot_height(body: Body) -> float:
 
 def load_body(path: str | Path) -> Body:
     """Read a body JSON file (docs/formats.md)."""
-    from .formats.common import load_json
+    from .fileio import load_json
 
     p = Path(path)
     d = load_json(p, error=BodyError)

@@ -123,8 +123,8 @@ def load_motion(path: str | Path) -> Motion:
         is not ``frame_count``, a channel or effector value that is not a finite number, a frame rate
         outside (0, 10000], a frame number beyond +-1e9.
     """
-    from .formats.common import MAX_FRAME, load_json
-    from .spline import Spline
+    from .fileio import MAX_FRAME, load_json
+    from .solve.spline import Spline
 
     p = Path(path)
     d = load_json(p)

@@ -11,7 +11,7 @@ from .body import Body, default_body, standing_foot_height
 from .cameras import Camera
 from .data import Tracks2D, Tracks3D
 from .errors import CaptureError, InputError
-from .kinematics import BEND_SIGN, forward_kinematics
+from .solve.kinematics import BEND_SIGN, forward_kinematics
 from .names import EFFECTORS
 
 KINDS = ("mixed", "idle", "walk", "wave", "reach", "kick")

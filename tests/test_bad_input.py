@@ -28,7 +28,7 @@ from core.formats import (read_calibration, read_tracks2d, read_tracks2d_csv, re
 from core.formats.openpose import load_people
 from core.motion import load_motion
 from core.names import TRACK3D_COLUMNS
-from core.pipeline import Capture, load_capture, solve
+from core.solve.pipeline import Capture, load_capture, solve
 from core.sample import sample_capture, stereo_rig
 
 CAL = (ROOT / "samples" / "studio_take" / "calibration.toml").read_text()
@@ -393,9 +393,9 @@ def test_load_capture_names_the_file(tmp_path, take):
 # --------------------------------------------------------------------------------------------- capture front end
 def test_capture_front_end_inputs(tmp_path):
     """calibrate / track inputs: missing or empty folders, images and videos that are not images or videos."""
-    from core.boards import Board
-    from core.calibrate import calibrate, list_images
-    from core.track import track_videos, video_info
+    from core.capture.boards import Board
+    from core.capture.calibrate import calibrate, list_images
+    from core.capture.track import track_videos, video_info
 
     board = Board("chessboard", 9, 6, 0.025)
     with pytest.raises(InputError, match="no such file or folder"):

@@ -11,8 +11,8 @@ import pytest
 from support import shared_data
 from scipy.spatial.transform import Rotation
 
-from core.boards import Board, render_view
-from core.calibrate import calibrate, list_images, write_calibration
+from core.capture.boards import Board, render_view
+from core.capture.calibrate import calibrate, list_images, write_calibration
 from core.cameras import Camera
 from core.errors import CalibrationError, InputError
 from core.formats import read_calibration

@@ -46,13 +46,13 @@ from core.errors import RetargetError
 from core.formats import (read_calibration, read_openpose, read_tracks2d, read_tracks2d_csv, read_tracks3d_csv,
                           read_trc, write_calibration_opencv, write_calibration_toml, write_tracks2d_csv,
                           write_tracks3d_csv, write_trc)
-from core.formats.common import MAX_METRES, MAX_PIXELS
+from core.fileio import MAX_METRES, MAX_PIXELS
 from core.formats.dlc import read_dlc
 from core.formats.mediapipe import read_mediapipe
 from core.formats.openpose import load_people
 from core.motion import Motion, load_motion
 from core.names import EFFECTORS
-from core.pipeline import Capture, SolveOptions, solve
+from core.solve.pipeline import Capture, SolveOptions, solve
 from core.sample import sample_capture
 
 SCALE = max(1, int(os.environ.get("ER_FUZZ_SCALE", "1")))
@@ -459,7 +459,7 @@ def _solve_checked(build):
         capture, body, opts = build()
         return solve(capture, body, opts)
 
-    m = only_typed_errors(run, what="core.pipeline.solve")
+    m = only_typed_errors(run, what="core.solve.pipeline.solve")
     if m is not None:
         _check_motion(m)
         assert m.targets.shape == m.effectors.shape

@@ -9,14 +9,14 @@ import struct
 import numpy as np
 import pytest
 
-from core.boards import Board, render_view
-from core.calibrate import calibrate
+from core.capture.boards import Board, render_view
+from core.capture.calibrate import calibrate
 from core.errors import InputError
 from core.formats import read_tracks2d_csv
-from core.markers import DEFAULT_IDS, MarkerSet, marker_sheet, parse_ids, write_marker_sheet, write_marker_video
+from core.capture.markers import DEFAULT_IDS, MarkerSet, marker_sheet, parse_ids, write_marker_sheet, write_marker_video
 from core.names import EFFECTORS
 from core.sample import fit_rig, make_motion
-from core.track import detect_markers, detection_confidence, marker_centre, track_videos
+from core.capture.track import detect_markers, detection_confidence, marker_centre, track_videos
 
 FPS = 30
 SIDE = 0.16   # at 960x540 a 16 cm marker is as large in the image as an 8 cm one at 1920x1080
@@ -136,7 +136,7 @@ def test_tracking_finds_every_marker_at_subpixel_accuracy(capture, tracked):
 
 
 def test_known_cameras_triangulate_the_markers_to_a_few_mm(capture, tracked):
-    from core.triangulate import triangulate
+    from core.solve.triangulate import triangulate
 
     tracks, _ = tracked
     tri = triangulate(capture["cams"], tracks)
@@ -145,7 +145,7 @@ def test_known_cameras_triangulate_the_markers_to_a_few_mm(capture, tracked):
 
 
 def test_calibrate_track_triangulate_end_to_end(capture, tracked):
-    from core.triangulate import triangulate
+    from core.solve.triangulate import triangulate
 
     tracks, _ = tracked
     res = calibrate(capture["board_images"], capture["board"], origin="camera", fix_k3=True)
@@ -159,7 +159,7 @@ def test_calibrate_track_triangulate_end_to_end(capture, tracked):
 
 def test_full_pipeline_on_tracked_markers(capture, tracked):
     from core.body import default_body
-    from core.pipeline import Capture, SolveOptions, solve
+    from core.solve.pipeline import Capture, SolveOptions, solve
 
     tracks, _ = tracked
     motion = solve(Capture(cameras=capture["cams"], tracks2d=tracks, fps=FPS), default_body(1.75),

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""core.spline against independent references (design matrix + lstsq, naive loops, Bernstein) and invariants."""
+"""core.solve.spline against independent references (design matrix + lstsq, naive loops, Bernstein) and invariants."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.interpolate import BSpline
 
-from core import spline as S
+from core.solve import spline as S
 from core.errors import CaptureError, InputError
 
 FPS = 60.0

@@ -108,7 +108,7 @@ def read_bvh(path: str | Path) -> Bvh:
         Naming the file and the line of the first problem (unknown keyword, bad number, wrong
         channel count, a motion row with the wrong number of values, too few frames, ...).
     """
-    from .common import read_text
+    from ..fileio import read_text
 
     p = Path(path)
     src = str(p)

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..cameras import Camera, check_rig
 from ..errors import CalibrationError
-from .common import fmt_float, read_text, unit_scale
+from ..fileio import fmt_float, read_text, unit_scale
 
 OPENCV_SUFFIXES = (".yml", ".yaml", ".xml", ".json")
 

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..errors import FormatError, InputError
 from ..names import EFFECTORS
-from .common import MAX_FRAME, MAX_PIXELS, canonical, check_magnitude, read_text
+from ..fileio import MAX_FRAME, MAX_PIXELS, canonical, check_magnitude, read_text
 from .mediapipe import _merge
 
 DEFAULT_BODYPARTS = {

@@ -13,7 +13,7 @@ import numpy as np
 from ..data import Tracks2D
 from ..errors import FormatError, InputError
 from ..names import EFFECTORS
-from .common import MAX_FRAME, MAX_PIXELS, canonical, check_magnitude, load_json, read_text
+from ..fileio import MAX_FRAME, MAX_PIXELS, canonical, check_magnitude, load_json, read_text
 
 LANDMARKS = (
     "nose", "left_eye_inner", "left_eye", "left_eye_outer", "right_eye_inner", "right_eye", "right_eye_outer",

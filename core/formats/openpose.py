@@ -14,7 +14,7 @@ import numpy as np
 from ..cameras import Camera
 from ..data import Tracks2D
 from ..errors import FormatError, InputError
-from .common import MAX_PIXELS, canonical, check_magnitude, load_json
+from ..fileio import MAX_PIXELS, canonical, check_magnitude, load_json
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ import numpy as np
 from ..data import Tracks2D
 from ..errors import FormatError
 from ..names import EFFECTORS
-from .common import MAX_FRAME, MAX_PIXELS, check_magnitude, fmt_float, parse_comment_settings, parse_fps, read_text
+from ..fileio import MAX_FRAME, MAX_PIXELS, check_magnitude, fmt_float, parse_comment_settings, parse_fps, read_text
 
 COLUMNS = ("frame", "camera", "effector", "x", "y", "confidence")
 REQUIRED = COLUMNS[:5]

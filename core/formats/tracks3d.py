@@ -12,7 +12,7 @@ import numpy as np
 from ..data import Tracks3D
 from ..errors import FormatError
 from ..names import EFFECTORS, TRACK3D_COLUMNS
-from .common import (MAX_FRAME, MAX_METRES, canonical, check_magnitude, fmt_float, fps_from_times,
+from ..fileio import (MAX_FRAME, MAX_METRES, canonical, check_magnitude, fmt_float, fps_from_times,
                      parse_comment_settings, parse_fps, read_text, unit_scale)
 
 UP_AXES = ("X", "Y", "Z", "-X", "-Y", "-Z", "+X", "+Y", "+Z")

@@ -55,8 +55,8 @@ def capture(tmp_path_factory):
     import cv2
     from scipy.spatial.transform import Rotation
 
-    from core.boards import Board, render_view
-    from core.markers import write_marker_video
+    from core.capture.boards import Board, render_view
+    from core.capture.markers import write_marker_video
 
     tmp = tmp_path_factory.mktemp("capture_ops")
     cams = _rig()
@@ -155,14 +155,14 @@ def test_defaults_are_the_cores(ext):
     import bpy
 
     co = ext_module("addon.capture_ops")
-    markers = ext_module("core.markers")
-    boards = ext_module("core.boards")
+    markers = ext_module("core.capture.markers")
+    boards = ext_module("core.capture.boards")
     s = bpy.context.scene.effector_retarget.capture_setup
     assert co.MARKER_DICTIONARY == markers.DEFAULT_DICTIONARY == s.marker_dictionary
     assert co.MARKER_IDS == markers.DEFAULT_IDS == tuple(s.marker_ids)
     assert set(co.DICTIONARIES) <= set(boards.dictionary_names())
     parser = argparse.ArgumentParser()
-    ext_module("core.cli_capture").register(parser.add_subparsers())
+    ext_module("core.cli.capture").register(parser.add_subparsers())
     cal = parser.parse_args(["calibrate", "--camera", "a", "x", "--board", "charuco", "--cols", "5", "--rows", "4",
                              "--square-mm", "40", "--out", "c.toml"])
     assert co.BOARD_DICTIONARY == cal.dictionary == s.board_dictionary

@@ -7,11 +7,11 @@ import argparse
 import sys
 import traceback
 
-from .errors import RetargetError
+from ..errors import RetargetError
 
 # Modules that add sub-commands: each has ``register(subparsers)`` adding parsers whose
 # ``func(args) -> int`` does the work. Imported lazily so ``--help`` stays fast.
-COMMAND_MODULES = ("cli_solve", "cli_capture", "cli_sample")
+COMMAND_MODULES = ("solve", "capture", "sample")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .body import Body, standing_foot_height
-from .errors import CaptureError
+from ..body import Body, standing_foot_height
+from ..errors import CaptureError
 
 HEAD, FEET = 0, (3, 4)
 

@@ -9,8 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import CaptureError, InputError
-from .names import EFFECTORS
+from ..errors import CaptureError, InputError
+from ..names import EFFECTORS
 
 HEAD, LHAND, RHAND, LFOOT, RFOOT = range(5)
 STILL_QUANTILE = 30.0

@@ -7,10 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cameras import Camera
-from .data import Tracks2D
-from .errors import CaptureError, InputError
-from .names import EFFECTORS
+from ..cameras import Camera
+from ..data import Tracks2D
+from ..errors import CaptureError, InputError
+from ..names import EFFECTORS
 
 MAX_ERROR_PX = 15.0
 """Default per-view reprojection error (pixels) above which, with 3 or more views, a view is dropped."""

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .data import Tracks2D
-from .errors import InputError
+from ..data import Tracks2D
+from ..errors import InputError
 from .markers import MarkerSet
-from .names import EFFECTORS
+from ..names import EFFECTORS
 
 SIDE_MIN_PX = 8.0
 """Markers whose shortest side is this many pixels or fewer get confidence 0 from the size term."""

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from .errors import InputError
-from .names import EFFECTORS
+from ..errors import InputError
+from ..names import EFFECTORS
 from .triangulate import MAX_ERROR_PX
 
 KEPT = 0

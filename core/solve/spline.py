@@ -11,7 +11,7 @@ from scipy.interpolate import BSpline
 from scipy.linalg import solveh_banded
 from scipy.sparse import csr_matrix
 
-from .errors import CaptureError, InputError
+from ..errors import CaptureError, InputError
 
 DEGREE = 3
 """Spline degree: cubic, as in the paper and as a Bezier F-curve segment."""

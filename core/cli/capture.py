@@ -68,7 +68,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _cameras(pairs) -> dict:
-    from .errors import InputError
+    from ..errors import InputError
 
     out = {}
     for name, path in pairs:
@@ -79,16 +79,16 @@ def _cameras(pairs) -> dict:
 
 
 def _markers(args):
-    from .markers import DEFAULT_DICTIONARY, MarkerSet, parse_ids
+    from ..capture.markers import DEFAULT_DICTIONARY, MarkerSet, parse_ids
 
     return MarkerSet(dictionary=args.dictionary or DEFAULT_DICTIONARY, ids=parse_ids(args.ids))
 
 
 def run_calibrate(args) -> int:
-    from .boards import Board
-    from .calibrate import calibrate, format_report, write_calibration
-    from .cli import progress_printer
-    from .errors import InputError
+    from ..capture.boards import Board
+    from ..capture.calibrate import calibrate, format_report, write_calibration
+    from . import progress_printer
+    from ..errors import InputError
 
     if args.board == "charuco" and args.marker_mm is None:
         raise InputError("--board charuco needs --marker-mm (side of the ArUco markers)")
@@ -96,7 +96,7 @@ def run_calibrate(args) -> int:
                   (args.marker_mm or 0.0) / 1000.0, args.dictionary, args.legacy)
     fixed = None
     if args.fixed_intrinsics:
-        from .formats import read_calibration
+        from ..formats import read_calibration
 
         fixed = {c.name: c for c in read_calibration(args.fixed_intrinsics)}
         fixed = {n: c for n, c in fixed.items() if n in dict(args.camera)}
@@ -114,16 +114,16 @@ def run_calibrate(args) -> int:
 
 
 def run_track(args) -> int:
-    from .cli import progress_printer
-    from .errors import InputError
-    from .formats.tracks2d import write_tracks2d_csv
-    from .names import EFFECTORS
-    from .track import track_videos, video_info
+    from . import progress_printer
+    from ..errors import InputError
+    from ..formats.tracks2d import write_tracks2d_csv
+    from ..names import EFFECTORS
+    from ..capture.track import track_videos, video_info
 
     videos = _cameras(args.camera)
     markers = _markers(args)
     if args.calibration:
-        from .formats import read_calibration
+        from ..formats import read_calibration
 
         cams = {c.name: c for c in read_calibration(args.calibration)}
         for name, v in videos.items():
@@ -139,7 +139,7 @@ def run_track(args) -> int:
     for name, rate in tracks.meta["detection_rate"].items():
         print(f"camera '{name}': " + ", ".join(f"{e} {100 * rate[e]:.0f} %" for e in EFFECTORS))
     if args.sync:
-        from .sync import apply_offsets, estimate_offsets, format_offsets
+        from ..capture.sync import apply_offsets, estimate_offsets, format_offsets
 
         off = estimate_offsets(tracks, 0, args.max_lag)
         print(format_offsets(off, tracks.cameras[0]))
@@ -150,7 +150,7 @@ def run_track(args) -> int:
 
 
 def run_markers(args) -> int:
-    from .markers import write_marker_sheet
+    from ..capture.markers import write_marker_sheet
 
     info = write_marker_sheet(args.out, _markers(args), args.size_mm, args.dpi)
     w, h = info["page_mm"]

@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .errors import InputError
+from ..errors import InputError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -45,14 +45,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _body(args):
-    from .body import default_body, load_body
+    from ..body import default_body, load_body
 
     return load_body(args.body) if args.body else default_body(args.height)
 
 
 def run_solve(args) -> int:
-    from .cli import progress_printer
-    from .pipeline import SolveOptions, load_capture, solve
+    from . import progress_printer
+    from ..solve.pipeline import SolveOptions, load_capture, solve
 
     if args.tracks3d is None and (args.calibration is None or args.tracks2d is None):
         raise InputError("give --calibration CAL --tracks2d TRACKS, or --tracks3d TRACKS")
@@ -70,7 +70,7 @@ def run_solve(args) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     motion.save(out)
     if args.bvh:
-        from .formats.bvh_export import write_bvh
+        from ..formats.bvh_export import write_bvh
 
         write_bvh(args.bvh, motion.channels, motion.body, motion.fps, frame_start=motion.frame_start)
     if not args.quiet:
@@ -102,7 +102,7 @@ def summary(motion, out) -> str:
 
 
 def run_body(args) -> int:
-    from .body import default_body, save_body
+    from ..body import default_body, save_body
 
     save_body(default_body(args.height), args.out)
     print(f"wrote {args.out}")

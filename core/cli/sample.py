@@ -21,8 +21,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_sample(args) -> int:
-    from .errors import InputError
-    from .sample import write_sample
+    from ..errors import InputError
+    from ..sample import write_sample
 
     if args.seconds <= 0 or args.fps <= 0:
         raise InputError(f"--seconds and --fps must be positive, got {args.seconds} and {args.fps}")

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from .boards import Board, Detection, check_chessboard_size, diagnose
-from .cameras import Camera, check_rig, distort_normalized
-from .errors import CalibrationError, InputError
+from ..cameras import Camera, check_rig, distort_normalized
+from ..errors import CalibrationError, InputError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm")
 COVERAGE_GRID = 10
@@ -627,7 +627,7 @@ def metric_check(board: Board, views: list, cameras: list) -> dict:
     dict with ``square_mm``, ``n_pairs``, ``mean_mm``, ``rms_error_mm``, ``max_error_mm`` (None values
     when no frame is seen by two cameras).
     """
-    from .triangulate import triangulate_points
+    from ..solve.triangulate import triangulate_points
 
     keys = sorted({k for v in views for k in v.keys})
     nb = board.neighbours()
@@ -739,7 +739,7 @@ def write_report(report: dict, path) -> None:
 def write_calibration(result: CalibrationResult, toml_path, yaml_path=None, report_path=None) -> None:
     """Write the calibration TOML (:func:`core.formats.write_calibration_toml`, plus ``rms_px`` per camera
     table and ``error`` = the rig RMS in ``[metadata]``), the OpenCV YAML (two cameras) and the JSON report."""
-    from .formats.calibration import write_calibration_opencv, write_calibration_toml
+    from ..formats.calibration import write_calibration_opencv, write_calibration_toml
 
     write_calibration_toml(result.cameras, toml_path)
     p = Path(toml_path)

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from .boards import get_dictionary
-from .errors import InputError
-from .names import EFFECTORS
+from ..errors import InputError
+from ..names import EFFECTORS
 
 DEFAULT_DICTIONARY = "DICT_4X4_50"
 """Dictionary of the effector markers. Calibration ChArUco boards default to another family (DICT_5X5_100),

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .body import Body
-from .names import LIMBS
+from ..body import Body
+from ..names import LIMBS
 
 BEND_SIGN = np.array([+1.0, +1.0, -1.0, -1.0])
 """Sign with which theta3 enters the distal segment's in-plane angle, per limb (arms +, legs -)."""

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 KINDS = ("chessboard", "charuco")
 
@@ -375,7 +375,7 @@ def _diagnose_chessboard(board: Board, images: list) -> str:
 def check_chessboard_size(board: Board, gray: np.ndarray, camera: str, image: str) -> None:
     """Raise InputError when the chessboard in ``gray`` is larger than the one given (a sub-board was found:
     its corners would not correspond between images and cameras)."""
-    from .errors import CalibrationError
+    from ..errors import CalibrationError
 
     for cc, rr in ((board.cols + 1, board.rows), (board.cols, board.rows + 1)):
         if _find_chessboard(_gray(gray), (cc, rr), fast=True) is not None:

@@ -29,10 +29,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .body import Body
-from .errors import InputError
+from ..body import Body
+from ..errors import InputError
 from .kinematics import BEND_SIGN, JointLimits
-from .names import EFFECTORS, LIMBS
+from ..names import EFFECTORS, LIMBS
 
 REACH_CLAMPED = 1
 """Flag bit: target out of the limb's reach (r > l1 + l2 or r < |l1 - l2|)."""

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .data import Tracks2D
-from .errors import CaptureError, InputError
+from ..data import Tracks2D
+from ..errors import CaptureError, InputError
 
 MIN_OVERLAP = 20
 """A lag is scored only when at least this many (frame, effector) speed pairs overlap."""

@@ -10,12 +10,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .body import Body, standing_foot_height
-from .data import Tracks2D, Tracks3D
-from .errors import CaptureError, InputError
+from ..body import Body, standing_foot_height
+from ..data import Tracks2D, Tracks3D
+from ..errors import CaptureError, InputError
 from .kinematics import JointLimits, forward_kinematics
-from .motion import Motion
-from .names import EFFECTORS
+from ..motion import Motion
+from ..names import EFFECTORS
 
 
 @dataclass
@@ -85,7 +85,7 @@ class SolveOptions:
 
 def load_capture(calibration=None, tracks2d=None, tracks3d=None, fps=None) -> Capture:
     """Read a capture from files: a calibration and 2-D tracks (CSV file or OpenPose folders), or 3-D tracks."""
-    from .formats import read_calibration, read_tracks2d, read_tracks3d
+    from ..formats import read_calibration, read_tracks2d, read_tracks3d
 
     if tracks3d is not None:
         if tracks2d is not None:
@@ -330,9 +330,9 @@ def check_capture(capture: Capture, fps: float) -> None:
     ``MAX_GAP_FACTOR * F + MAX_GAP_FRAMES`` frames (a take with F frames numbered 0 and 10^12 would
     otherwise fill a terabyte-long timeline).
     """
-    from .cameras import check_rig
-    from .errors import CalibrationError
-    from .formats.common import MAX_METRES, MAX_PIXELS
+    from ..cameras import check_rig
+    from ..errors import CalibrationError
+    from ..fileio import MAX_METRES, MAX_PIXELS
 
     if not (np.isfinite(fps) and 0 < fps <= 10000):
         raise InputError(f"the frame rate must be in (0, 10000] frames per second, got {fps:g}")
