@@ -90,7 +90,7 @@ def tracks2d_argument(path: str):
 
 def load_take(capture: dict, fps: float | None = None):
     """core.pipeline.load_capture on a ``{"calibration", "tracks2d", "tracks3d"}`` dict of paths."""
-    from ..core.solve.pipeline import load_capture
+    from ..core.formats import load_capture
 
     t3 = capture.get("tracks3d") or None
     cal = capture.get("calibration") or None

@@ -423,8 +423,8 @@ def run_baseline(rig: str, take: Take, ref: Reference, mapping: dict, *, filtere
         timings[name] = round(t - t0, 4)
         t0 = t
 
-    cap = ext("core.solve.pipeline").load_capture(calibration=take.capture["calibration"],
-                                            tracks2d=take.capture["tracks2d"])
+    cap = ext("core.formats").load_capture(calibration=take.capture["calibration"],
+                                           tracks2d=take.capture["tracks2d"])
     lap("load")
     raw = plain_dlt_undistorted(cap.cameras, cap.tracks2d)
     if filtered:

@@ -138,6 +138,10 @@ class Body:
             raise BodyError(f"wrong value type: {e}", path=path) from None
 
 
+DEFAULT_HEIGHT_M = 1.75
+"""The standing height of the default character (the command line's ``--height`` when none is given), metres."""
+
+
 def default_body(height: float) -> Body:
     """A body of standing height ``height`` (metres, top of head) from Winter's proportions.
 

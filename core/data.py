@@ -77,3 +77,26 @@ class Tracks3D:
                                path=self.source)
         if self.frames.size and np.any(np.diff(self.frames) <= 0):
             raise CaptureError("frame numbers must increase strictly", path=self.source)
+
+
+@dataclass
+class Capture:
+    """What the solve starts from: cameras + 2-D tracks, or 3-D tracks (core.formats.load_capture reads one).
+
+    Attributes
+    ----------
+    cameras : list of core.cameras.Camera or None
+        The calibration (with ``tracks2d``).
+    tracks2d : Tracks2D or None
+    tracks3d : Tracks3D or None
+    fps : float or None
+        The input's own frame rate (None when its files carry none: SolveOptions.fps is then used).
+    sources : dict
+        ``{"calibration" | "tracks2d" | "tracks3d": path}``, for messages and reports.
+    """
+
+    cameras: list | None = None
+    tracks2d: Tracks2D | None = None
+    tracks3d: Tracks3D | None = None
+    fps: float | None = None
+    sources: dict = field(default_factory=dict)

@@ -27,7 +27,7 @@ class Motion:
     channels : array, shape (F, 15)
         The 15 channels (CHANNELS order) sampled per frame: metres for HeadX/Y/Z, degrees for the
         angles (theta1 in the continuous form of core.kinematics.JointLimits).
-    spline : core.spline.Spline
+    spline : core.curve.Spline
         The channels as a cubic B-spline over frame numbers (15 dimensions); its knots are the keyframes.
     targets : array, shape (F, 5, 3)
         The filtered effector targets the IK solved for (model frame, character scale, metres).
@@ -124,7 +124,7 @@ def load_motion(path: str | Path) -> Motion:
         outside (0, 10000], a frame number beyond +-1e9.
     """
     from .fileio import MAX_FRAME, load_json
-    from .solve.spline import Spline
+    from .curve import Spline
 
     p = Path(path)
     d = load_json(p)

@@ -28,7 +28,9 @@ from core.formats import (read_calibration, read_tracks2d, read_tracks2d_csv, re
 from core.formats.openpose import load_people
 from core.motion import load_motion
 from core.names import TRACK3D_COLUMNS
-from core.solve.pipeline import Capture, load_capture, solve
+from core.data import Capture
+from core.formats import load_capture
+from core.solve.pipeline import solve
 from core.sample import sample_capture, stereo_rig
 
 CAL = (ROOT / "samples" / "studio_take" / "calibration.toml").read_text()

@@ -142,7 +142,7 @@ def test_toml_rejects_whole_file(tmp_path, rng):
     p.write_text("[metadata]\nadjusted = false\n")
     with pytest.raises(CalibrationError, match="no camera tables"):
         read_calibration(p)
-    with pytest.raises(CalibrationError, match="cannot read"):
+    with pytest.raises(CalibrationError, match="absent.toml: no such file or folder"):
         read_calibration(tmp_path / "absent.toml")
     # the rig check: two cameras at one place
     cams = random_rig(rng, 2)

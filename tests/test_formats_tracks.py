@@ -139,7 +139,7 @@ def test_tracks2d_quoted_fields_and_dispatch(tmp_path):
     assert np.isnan(t.points[0, 0, 0]).all() and t.confidence[0, 0, 0] == 0
     other = tmp_path / "q.txt"
     other.write_text("x")
-    with pytest.raises(FormatError, match="expected a .csv file"):
+    with pytest.raises(FormatError, match=r"unknown 2-D tracks format '.txt': expected .*2-D tracks CSV \(.csv\)"):
         read_tracks2d(other)
     with pytest.raises(FormatError, match="no such file or folder"):
         read_tracks2d(tmp_path / "absent.csv")
@@ -305,7 +305,11 @@ def test_trc_rejects_structure(tmp_path, rng):
         read_trc(p)
     with pytest.raises(FormatError, match="needs a frame rate"):
         write_trc(Tracks3D(np.arange(2), np.zeros((2, 5, 3))), tmp_path / "x.trc")
-    with pytest.raises(FormatError, match=r"unknown 3-D tracks format '.txt'"):
+    with pytest.raises(FormatError, match="x.txt: no such file or folder"):
+        read_tracks3d(tmp_path / "x.txt")
+    (tmp_path / "x.txt").write_text("frame,a,b\n1,2,3\n")
+    with pytest.raises(FormatError, match=r"unknown 3-D tracks format '.txt': expected 3-D tracks CSV \(.csv\); "
+                                          r"OpenSim TRC \(.trc\)"):
         read_tracks3d(tmp_path / "x.txt")
 
 

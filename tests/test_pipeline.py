@@ -19,7 +19,10 @@ from core.errors import CaptureError, InputError
 from core.solve.kinematics import JointLimits, forward_kinematics
 from core.motion import load_motion
 from core.names import CHANNELS, EFFECTORS
-from core.solve.pipeline import Capture, SolveOptions, load_capture, merge_knots, solve
+from core.data import Capture
+from core.formats import load_capture
+from core.solve.options import SolveOptions
+from core.solve.pipeline import solve
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from baselines import plain_dlt  # noqa: E402
@@ -101,9 +104,11 @@ def test_real_multiview_openpose_reprojects_better_than_plain_dlt():
     than a plain DLT over all detections does (the issue quotes 9-19 px per camera for the plain DLT)."""
     root = shared_data("multiview", "pose2sim_balancing")
     folders = sorted(p for p in root.iterdir() if p.is_dir())
-    cap = load_capture(root / "Calib_qualisys.toml", [str(f) for f in folders], fps=60.0)
+    cap = load_capture(root / "Calib_qualisys.toml", [str(f) for f in folders])
+    assert cap.fps is None  # OpenPose files carry no frame rate: it is an option
     body = default_body(1.75)
-    m = solve(cap, body, SolveOptions(scale_mode="none"))
+    m = solve(cap, body, SolveOptions(scale_mode="none", fps=60.0))
+    assert m.fps == 60.0 and m.info["fps_source"] == "option"
     t2 = cap.tracks2d
     tg = m.to_capture_world(m.targets[np.searchsorted(m.frames, t2.frames)])
     dlt = plain_dlt(cap.cameras, t2)
@@ -126,10 +131,31 @@ def test_tracks3d_input_and_missing_fps(tmp_path):
     truth.fps = None
     write_tracks3d(truth, p)
     cap = load_capture(tracks3d=p)
-    with pytest.raises(InputError, match="--fps"):
+    with pytest.raises(InputError, match=r"no frame rate: set the frame rate \(option fps\)") as e:
         solve(cap, default_body(1.75))
+    assert e.value.option == "fps" and "--" not in str(e.value)  # the core names the option, not a CLI flag
     m = solve(cap, default_body(1.75), SolveOptions(fps=30.0))
     assert m.fps == 30.0 and np.all(np.isfinite(m.channels))
+    assert m.info["fps_source"] == "option" and "fps_option_unused" not in m.info
+    # the command line words the same error with its flag
+    r = run_cli("solve", "--tracks3d", str(p), "--out", str(tmp_path / "m.json"), "--quiet")
+    assert r.returncode == 2 and "set the frame rate (--fps)" in r.stderr, r.stderr
+
+
+def test_the_inputs_frame_rate_wins_over_the_option_and_info_says_so(tmp_path):
+    from core.formats import write_tracks3d
+    from core.sample import make_motion
+
+    truth = make_motion(3.0, 30.0, seed=2)
+    p = tmp_path / "t.csv"
+    write_tracks3d(truth, p)                      # the file says fps=30
+    cap = load_capture(tracks3d=p)
+    assert cap.fps == 30.0
+    m = solve(cap, default_body(1.75), SolveOptions(fps=50.0))
+    assert m.fps == 30.0 and m.info["fps_source"] == "input" and m.info["fps_option_unused"] == 50.0
+    same = solve(cap, default_body(1.75), SolveOptions(fps=30.0))   # the same rate twice is no conflict
+    assert same.info["fps_source"] == "input" and "fps_option_unused" not in same.info
+    np.testing.assert_array_equal(same.channels, m.channels)        # the unused option changed nothing
 
 
 def test_effector_never_seen_is_named():
@@ -150,12 +176,6 @@ def test_options_are_checked():
         SolveOptions(error_bound=0).check()
     with pytest.raises(InputError, match="align"):
         SolveOptions(align="sideways").check()
-
-
-def test_merge_knots():
-    k = merge_knots(np.array([0, 1, 5, 6, 6, 10, 11]), 2.0)
-    assert k[0] == 0 and k[-1] == 11
-    assert np.all(np.diff(k) >= 2.0)
 
 
 def run_cli(*args, cwd=ROOT):
@@ -188,18 +208,27 @@ def test_cli_bad_input_is_one_line(tmp_path, args, needle):
 
 
 def test_cli_body(tmp_path):
+    """The written file holds Winter's proportions of a 1.80 m person (Drillis & Contini, Winter 2009 Fig. 4.1:
+    chin 0.870 H, shoulder 0.818 H, elbow 0.630 H, wrist 0.485 H, hip 0.530 H, knee 0.285 H, ankle 0.039 H,
+    shoulder width 0.259 H), read as plain JSON."""
+    import json
+
     out = tmp_path / "b.json"
     r = run_cli("body", "--height", "1.8", "--out", str(out))
-    assert r.returncode == 0
-    from core.body import load_body
-
-    b = load_body(out)
-    assert abs(b.head_height - default_body(1.8).head_height) < 1e-12
+    assert r.returncode == 0, r.stderr
+    d = json.loads(out.read_text())
+    H = 1.8
+    assert d["head_height"] == pytest.approx((1.0 + 0.870) / 2 * H, abs=1e-9)
+    assert d["lengths"]["LeftUpperArm"] == pytest.approx((0.818 - 0.630) * H, abs=1e-9)
+    assert d["lengths"]["RightForearm"] == pytest.approx((0.630 - 0.485) * H, abs=1e-9)
+    assert d["lengths"]["LeftThigh"] == pytest.approx((0.530 - 0.285) * H, abs=1e-9)
+    assert d["lengths"]["RightShin"] == pytest.approx((0.285 - 0.039) * H, abs=1e-9)
+    assert d["offsets"]["LeftShoulder"] == pytest.approx([0.259 / 2 * H, 0.0, (0.818 - 0.935) * H], abs=1e-9)
 
 
 def test_parallel_target_fits_equal_serial(monkeypatch):
     """Long takes fit the five effectors two at a time: the result is the serial one."""
-    import core.solve.pipeline as pl
+    import core.solve.targets as pl
     from core.sample import fit_rig, make_motion, project_capture
 
     truth = make_motion(6.0, 60.0, seed=4)

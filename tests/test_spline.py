@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""core.solve.spline against independent references (design matrix + lstsq, naive loops, Bernstein) and invariants."""
+"""core.solve.spline and core.curve against independent references (design matrix + lstsq, naive loops) and
+invariants; the shipped adaptive-knot fit is tested in test_targets.py."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 from scipy.interpolate import BSpline
 
+from core import curve
 from core.solve import spline as S
 from core.errors import CaptureError, InputError
 
@@ -48,11 +50,6 @@ def _dense_lsq(frames, x, weights, knots):
     sw = np.sqrt(weights[use])
     c, *_ = np.linalg.lstsq(a * sw[:, None], x[use] * sw[:, None], rcond=None)
     return c
-
-
-def _bezier_eval(p0, p1, p2, p3, u):
-    v = 1.0 - u
-    return v ** 3 * p0 + 3 * v * v * u * p1 + 3 * v * u * u * p2 + u ** 3 * p3
 
 
 def _smooth_motion(f, rng, dims=3):
@@ -116,8 +113,6 @@ def test_constant_passes_unchanged_with_any_weights_and_gaps(rng):
                   np.r_[0.0, np.sort(rng.uniform(1, 398, 30)), 399.0]):
         s = S.fit_lsq(f, x, w, np.unique(knots))
         np.testing.assert_allclose(s(f), np.tile([0.3, -1.2, 7.0], (400, 1)), atol=1e-10)
-    s, _ = S.robust_fit(f, x, np.isfinite(x[:, 0]), FPS)
-    np.testing.assert_allclose(s(f), np.tile([0.3, -1.2, 7.0], (400, 1)), atol=1e-10)
 
 
 def test_linear_passes_unchanged_across_a_gap(rng):
@@ -195,39 +190,13 @@ def test_an_outlier_gets_a_low_weight_and_pulls_the_fit_less(rng):
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# Bezier keys and serialisation
-
-
-def test_bezier_segments_equal_the_spline(rng):
-    f = np.arange(500, dtype=float)
-    x = _smooth_motion(f, rng, 4) + 0.01 * rng.standard_normal((500, 4))
-    knots = np.unique(np.r_[0.0, np.sort(rng.choice(np.arange(3, 497), 40, replace=False)).astype(float), 499.0])
-    s = S.fit_lsq(f, x, np.ones(500), knots)
-    bz = s.to_bezier()
-    np.testing.assert_array_equal(bz.time, s.keyframes)
-    np.testing.assert_allclose(bz.value, s(bz.time), atol=1e-12)
-    for i in range(bz.time.size - 1):
-        tp = np.array([bz.time[i], bz.right_time[i], bz.left_time[i + 1], bz.time[i + 1]])
-        vp = np.stack([bz.value[i], bz.right_value[i], bz.left_value[i + 1], bz.value[i + 1]])
-        tau = np.linspace(tp[0], tp[3], 9)
-        lo, hi = np.zeros(tau.size), np.ones(tau.size)
-        for _ in range(80):  # time(u) is a cubic Bezier too: solve time(u) = tau by bisection
-            mid = (lo + hi) / 2
-            below = _bezier_eval(*tp, mid) < tau
-            lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
-        u = (lo + hi) / 2
-        val = _bezier_eval(*(vp[j][None, :] for j in range(4)), u[:, None])
-        np.testing.assert_allclose(val, s(tau), atol=1e-9)
-    # handles are aligned (the spline is C1): left and right slopes agree at every key
-    sl = (bz.value - bz.left_value) / (bz.time - bz.left_time)[:, None]
-    sr = (bz.right_value - bz.value) / (bz.right_time - bz.time)[:, None]
-    np.testing.assert_allclose(sl, sr, atol=1e-12)
+# serialisation
 
 
 def test_to_dict_round_trips_through_json(rng):
     f = np.arange(100, dtype=float)
     s = S.fit_lsq(f, rng.standard_normal((100, 2)), np.ones(100), np.r_[0.0, 30.0, 61.0, 99.0])
-    back = S.Spline.from_dict(json.loads(json.dumps(s.to_dict())))
+    back = curve.Spline.from_dict(json.loads(json.dumps(s.to_dict())))
     np.testing.assert_array_equal(back.t, s.t)
     np.testing.assert_array_equal(back.c, s.c)
     np.testing.assert_array_equal(back(f), s(f))
@@ -236,17 +205,17 @@ def test_to_dict_round_trips_through_json(rng):
 def test_spline_validation_names_the_problem():
     t = S.full_knots([0.0, 5.0, 10.0])
     with pytest.raises(InputError, match="needs 5 coefficients"):
-        S.Spline(t, np.zeros((4, 1)))
+        curve.Spline(t, np.zeros((4, 1)))
     with pytest.raises(InputError, match="repeat its first and last knot"):
-        S.Spline(np.r_[0.0, 0.0, 0.0, 5.0, 5.0, 10.0, 10.0, 10.0, 10.0], np.zeros((5, 1)))
+        curve.Spline(np.r_[0.0, 0.0, 0.0, 5.0, 5.0, 10.0, 10.0, 10.0, 10.0], np.zeros((5, 1)))
     with pytest.raises(InputError, match="finite"):
-        S.Spline(t, np.full((5, 1), np.nan))
+        curve.Spline(t, np.full((5, 1), np.nan))
     with pytest.raises(InputError, match=r"spline.json: a spline needs 'c'"):
-        S.Spline.from_dict({"t": t.tolist()}, source="spline.json")
+        curve.Spline.from_dict({"t": t.tolist()}, source="spline.json")
     with pytest.raises(InputError, match="must be numbers"):
-        S.Spline.from_dict({"t": ["a"], "c": [[0]]})
+        curve.Spline.from_dict({"t": ["a"], "c": [[0]]})
     with pytest.raises(InputError, match="type must be 'bspline'"):
-        S.Spline.from_dict({"type": "bezier", "t": [], "c": []})
+        curve.Spline.from_dict({"type": "bezier", "t": [], "c": []})
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -296,7 +265,7 @@ def test_a_half_second_gap_is_bridged_smoothly(rng):
     x[g0:g1] = np.nan
     gap = f[g0:g1]
     near = np.r_[g0 - 30:g0, g1:g1 + 30]
-    fits = [S.robust_fit(f, x, valid, FPS, error_bound=0.003)[0]]
+    fits = []
     for step in (2, 3, 5, 10):  # dense knots too: the edges must not fling the bridge away
         fits.append(S.fit_lsq(f, x, valid.astype(float), np.r_[np.arange(0, 599, step, dtype=float), 599.0]))
     for s in fits:
@@ -310,22 +279,8 @@ def test_a_half_second_gap_is_bridged_smoothly(rng):
         assert np.all(acc_gap < 3 * acc_truth + 1e-4)         # no oscillation: curvature of the motion's order
 
 
-def test_missing_samples_never_produce_nan(rng):
-    f = np.arange(400, dtype=float)
-    x = _smooth_motion(f, rng) + 0.003 * rng.standard_normal((400, 3))
-    valid = rng.random(400) > 0.4
-    valid[:50] = False
-    valid[370:] = False
-    valid[200:260] = False
-    x[~valid] = np.nan
-    s, w = S.robust_fit(f, x, valid, FPS)
-    assert np.all(np.isfinite(s.c)) and np.all(np.isfinite(s(f)))
-    assert np.all(w[~valid] == 0) and np.all(w[valid] > 0)
-    assert s.keyframes[0] == 0 and s.keyframes[-1] == 399
-
-
 # ---------------------------------------------------------------------------------------------------------------
-# the error bound and the knot count
+# the noise level
 
 
 def test_noise_estimate_from_second_differences(rng):
@@ -334,91 +289,7 @@ def test_noise_estimate_from_second_differences(rng):
     x = _smooth_motion(f, rng) + sig * rng.standard_normal((3000, 3))
     valid = rng.random(3000) > 0.1
     np.testing.assert_allclose(S.estimate_noise(x, valid), sig, rtol=0.08)
-    eb = np.array([0.001, 0.002, 0.003])
-    np.testing.assert_allclose(S.span_tolerance(x, valid, eb),
-                               np.sqrt(eb ** 2 + S.estimate_noise(x, valid) ** 2), rtol=1e-12)
     assert np.all(S.estimate_noise(np.ones((2, 3)), np.ones(2, bool)) == 0)
-
-
-def test_still_pose_gets_few_keys(rng):
-    f = np.arange(600, dtype=float)                      # 10 s
-    x = np.array([0.1, 0.2, 1.5]) + 0.002 * rng.standard_normal((600, 3))
-    for eb in (0.005, 0.001):                            # even a bound below the noise: the noise term absorbs it
-        s, _ = S.robust_fit(f, x, np.ones(600, bool), FPS, error_bound=eb)
-        assert s.keyframes.size <= 1 + 10 // 2
-        np.testing.assert_allclose(s(f), np.tile([0.1, 0.2, 1.5], (600, 1)), atol=0.002)
-
-
-def _kick(f):
-    tt = f / FPS
-    return np.c_[0.6 * np.exp(-((tt - 5) / 0.12) ** 2), 0.05 * np.sin(tt), 0.1 + 0.3 * np.exp(-((tt - 5) / 0.15) ** 2)]
-
-
-def test_fast_kick_gets_many_keys_and_meets_the_bound(rng):
-    f = np.arange(600, dtype=float)
-    truth = _kick(f)
-    x = truth + 0.002 * rng.standard_normal(truth.shape)
-    eb = 0.005
-    w = S.paper_weights(x, np.ones(600, bool), FPS)
-    knots = S.select_knots(f, x, w, FPS, eb)
-    still = S.select_knots(f, np.tile(truth[0], (600, 1)) + 0.002 * rng.standard_normal((600, 3)), w, FPS, eb)
-    assert knots.size >= 4 * still.size
-    kick = (knots > 270) & (knots < 330)
-    assert np.count_nonzero(kick) >= 8                  # the keys gather where the motion is
-    s = S.fit_lsq(f, x, w, knots)
-    # the documented criterion holds on every span that could still be split
-    tol = S.span_tolerance(x, w > 0, eb)
-    rms = S.span_rms(f, x, w, s)
-    splittable = np.diff(knots) >= 4
-    assert np.all((rms[splittable] <= tol) | np.isnan(rms[splittable]))
-    # and the fit to the noise-free truth is within the bound
-    err_rms = S.span_rms(f, truth, np.ones(600), s)
-    assert np.nanmax(err_rms) <= eb
-    assert np.abs(s(f) - truth).max() < 2 * eb
-
-
-def test_error_bound_per_dimension(rng):
-    f = np.arange(600, dtype=float)
-    truth = _kick(f)
-    x = truth + 0.002 * rng.standard_normal(truth.shape)
-    w = S.paper_weights(x, np.ones(600, bool), FPS)
-    loose = S.select_knots(f, x, w, FPS, [0.05, 0.05, 0.05])
-    tight_x = S.select_knots(f, x, w, FPS, [0.003, 0.05, 0.05])
-    assert tight_x.size > loose.size
-    with pytest.raises(InputError, match="error_bound must be a positive number or 3"):
-        S.select_knots(f, x, w, FPS, [0.01, 0.01])
-    with pytest.raises(InputError, match="error_bound must be a positive"):
-        S.select_knots(f, x, w, FPS, 0.0)
-
-
-def test_min_spacing_is_respected(rng):
-    f = np.arange(300, dtype=float)
-    x = rng.standard_normal((300, 1))                    # white noise of unit size, bound tiny: refine to the limit
-    knots = S.select_knots(f, x, np.ones(300), FPS, 1e-6, min_spacing_frames=3, max_spacing_s=1.0)
-    assert np.diff(knots).min() >= 3
-
-
-def test_second_pass_reweighting_helps_with_outliers():
-    f = np.arange(1200, dtype=float)
-    truth = np.c_[_kick(f)[:, 0], 0.3 * np.sin(2 * f / FPS), 0.1 + 0.3 * np.exp(-((f / FPS - 12) / 0.25) ** 2)]
-    errs = {1: [], 2: []}
-    for seed in range(2):
-        rng = np.random.default_rng(seed)
-        x = truth + 0.002 * rng.standard_normal(truth.shape)
-        o = rng.choice(1200, 30, replace=False)
-        x[o] += rng.normal(0, 0.05, (30, 3))
-        for it in (1, 2):
-            s, _ = S.robust_fit(f, x, np.ones(1200, bool), FPS, iterations=it)
-            errs[it].append(np.sqrt(np.mean((s(f) - truth) ** 2)))
-    assert np.mean(errs[2]) < 0.8 * np.mean(errs[1])
-
-
-def test_fixed_knots_skip_the_selection(rng):
-    f = np.arange(200, dtype=float)
-    x = _smooth_motion(f, rng)
-    s, w = S.robust_fit(f, x, np.ones(200, bool), FPS, knots=[0.0, 50.0, 120.0, 199.0], iterations=1)
-    np.testing.assert_array_equal(s.keyframes, [0.0, 50.0, 120.0, 199.0])
-    np.testing.assert_allclose(w, S.paper_weights(x, np.ones(200, bool), FPS))
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -445,7 +316,3 @@ def test_validators_name_the_problem(rng):
         S.fit_lsq(f, x, np.zeros(20), [0.0, 19.0])
     with pytest.raises(InputError, match=r"valid must have shape \(20,\)"):
         S.paper_weights(x, np.ones(3, bool), FPS)
-    with pytest.raises(InputError, match="iterations must be an integer >= 1"):
-        S.robust_fit(f, x, np.ones(20, bool), FPS, iterations=0)
-    with pytest.raises(InputError, match="min_spacing_frames must be a positive number"):
-        S.select_knots(f, x, w, FPS, 0.01, min_spacing_frames=0)

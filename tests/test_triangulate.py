@@ -11,6 +11,7 @@ import pytest
 
 from support import shared_data
 from core.solve import triangulate as tri
+from core.solve.options import default
 from core.cameras import Camera
 from core.data import Tracks2D
 from core.errors import CaptureError, InputError
@@ -342,7 +343,7 @@ def test_real_capture_outlier_handling_beats_plain_dlt(pose2sim):
     Xp, _, _ = triangulate_points(cams, U, None, max_error_px=np.inf, refine=0)
     plain = per_camera_median(cams, Xp, U)
     assert np.all((plain > 8) & (plain < 21))                   # the data README: 9-19 px per camera
-    for max_err, ratio in ((tri.MAX_ERROR_PX, 0.75), (10.0, 0.5)):
+    for max_err, ratio in ((default("max_reprojection_px"), 0.75), (10.0, 0.5)):
         X, err, used = triangulate_points(cams, U, W, max_error_px=max_err)
         kept = used & (err <= max_err)                          # stage 3 removes the rest
         ours = per_camera_median(cams, X, U, kept)
@@ -361,7 +362,7 @@ def test_real_capture_effectors_triangulate(pose2sim):
     # the calibration world is Z up: the head is ~1.4-1.8 m above the ankles in every frame
     rise = head[:, 2] - feet[..., 2].min(axis=1)
     assert np.all((rise > 1.2) & (rise < 1.9))
-    assert np.nanmedian(res.error) < tri.MAX_ERROR_PX
+    assert np.nanmedian(res.error) < default("max_reprojection_px")
 
 
 def test_real_capture_world_is_kept_and_few_samples_are_large_errors(pose2sim):

@@ -7,7 +7,7 @@ import argparse
 import sys
 import traceback
 
-from ..errors import RetargetError
+from ..errors import InputError, RetargetError
 
 # Modules that add sub-commands: each has ``register(subparsers)`` adding parsers whose
 # ``func(args) -> int`` does the work. Imported lazily so ``--help`` stays fast.
@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except RetargetError as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {message(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
@@ -49,6 +49,17 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
         print(f"error: unexpected {type(e).__name__}: {e} (run with --debug for the traceback)", file=sys.stderr)
         return 1
+
+
+def flag(option: str) -> str:
+    """The command-line flag of an option or input: ``"max_reprojection_px"`` -> ``"--max-reprojection-px"``
+    (every flag of ``python -m core`` is its option's name with dashes)."""
+    return "--" + option.replace("_", "-")
+
+
+def message(error: Exception) -> str:
+    """An error as the command line says it: the options it names worded as flags (core.errors.InputError.text)."""
+    return error.text(flag) if isinstance(error, InputError) else str(error)
 
 
 def progress_printer(label: str):

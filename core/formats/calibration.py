@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Calibration files -> list of core.cameras.Camera: anipose/Pose2Sim TOML and OpenCV stereo YAML/XML."""
+"""Calibration files -> list of core.cameras.Camera: anipose/Pose2Sim TOML and OpenCV stereo YAML/XML (and the
+checks every calibration reader shares)."""
 
 from __future__ import annotations
 
@@ -14,39 +15,6 @@ from ..errors import CalibrationError
 from ..fileio import fmt_float, read_text, unit_scale
 
 OPENCV_SUFFIXES = (".yml", ".yaml", ".xml", ".json")
-
-
-# --------------------------------------------------------------------------------------------- dispatch
-def read_calibration(path: str | Path) -> list[Camera]:
-    """Read a calibration file and check that the rig can triangulate.
-
-    ``.toml`` is read as anipose / Pose2Sim TOML, ``.yml``/``.yaml``/``.xml``/``.json`` as an OpenCV
-    FileStorage stereo calibration; any other name is recognised from its first characters
-    (``%YAML`` or ``<?xml`` -> OpenCV, else TOML). See docs/formats.md.
-
-    Parameters
-    ----------
-    path : str or Path
-
-    Returns
-    -------
-    list of Camera, in file order, world -> camera, metres.
-
-    Raises
-    ------
-    CalibrationError
-        Naming the file and the table/key at fault.
-    """
-    p = Path(path)
-    suffix = p.suffix.lower()
-    if suffix == ".toml":
-        return read_calibration_toml(p)
-    if suffix in OPENCV_SUFFIXES:
-        return read_calibration_opencv(p)
-    head = read_text(p, error=CalibrationError).lstrip()[:64]
-    if head.startswith("%YAML") or head.startswith("<?xml") or head.startswith("<opencv_storage"):
-        return read_calibration_opencv(p)
-    return read_calibration_toml(p)
 
 
 # --------------------------------------------------------------------------------------------- checks

@@ -11,6 +11,7 @@ import numpy as np
 
 from ..errors import CaptureError, InputError
 from ..names import EFFECTORS
+from .options import default
 
 HEAD, LHAND, RHAND, LFOOT, RFOOT = range(5)
 STILL_QUANTILE = 30.0
@@ -398,7 +399,7 @@ def is_upright(points: np.ndarray, max_tilt_deg: float = 30.0, max_floor_offset_
 
 def align(
     points: np.ndarray,
-    mode: str = "auto",
+    mode: str = default("align"),
     up=None,
     floor: float | None = None,
     facing=None,

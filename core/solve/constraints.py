@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..body import Body, standing_foot_height
-from ..errors import CaptureError
+from ..errors import CaptureError, option_ref
+from .options import default
 
 HEAD, FEET = 0, (3, 4)
 
@@ -47,7 +48,8 @@ def scale_factor(actor_head_height_m: float, character: Body) -> float:
     """The paper's scale constant: actor's head height over the character's. Positions are divided by it."""
     if not (np.isfinite(actor_head_height_m) and actor_head_height_m > 0.2):
         raise CaptureError(f"the actor's head height came out as {actor_head_height_m:.3f} m: the capture's floor "
-                           "or up direction is wrong (check the calibration, or pass --up / --align keep)")
+                           f"or up direction is wrong (check the calibration, or set {option_ref('up')}, or "
+                           f"{option_ref('align')} keep)", option="up")
     return float(actor_head_height_m / character.head_height)
 
 
@@ -55,8 +57,8 @@ REACH_DROPPED = 1
 """Code in the ``reach`` diagnostic: the sample was farther from its shoulder/hip than the limb can reach."""
 
 
-def reach_constraints(points: np.ndarray, body: Body, tolerance: float = 0.15, fps: float | None = None,
-                      max_run_s: float = 0.15) -> tuple[np.ndarray, np.ndarray]:
+def reach_constraints(points: np.ndarray, body: Body, tolerance: float = default("reach_tolerance"),
+                      fps: float | None = None, max_run_s: float = 0.15) -> tuple[np.ndarray, np.ndarray]:
     """Body-length constraints: drop hands (feet) clearly out of reach of their shoulders (hips) for a moment.
 
     Shoulders and hips are estimated from the head by the body's fixed offsets (the model has no trunk rotation).

@@ -8,7 +8,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from ..errors import InputError
 from ..names import EFFECTORS
-from .triangulate import MAX_ERROR_PX
+from .options import default
 
 KEPT = 0
 """Reason code: the sample is kept."""
@@ -219,7 +219,7 @@ def remove_large_errors(
     error_px: np.ndarray | None,
     fps: float,
     *,
-    max_error_px: float = MAX_ERROR_PX,
+    max_error_px: float = default("max_reprojection_px"),
     window_s: float = WINDOW_S,
     scale_window_s: float = SCALE_WINDOW_S,
     k: float = K_SCALE,

@@ -1,32 +1,22 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Robust weighted least-squares cubic B-splines with adaptive knots: the knots are the keyframes (docs/spline.md)."""
+"""The fits behind every curve of the solve: the paper's robust weights, the noise level and the weighted least-squares cubic B-spline on given knots (docs/spline.md)."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.interpolate import BSpline
 from scipy.linalg import solveh_banded
 from scipy.sparse import csr_matrix
 
+from ..curve import DEGREE, Spline
 from ..errors import CaptureError, InputError
-
-DEGREE = 3
-"""Spline degree: cubic, as in the paper and as a Bezier F-curve segment."""
 
 LOCAL_WINDOW_S = 0.05
 """Default half-width of the paper's local window, seconds (k = round(0.05 fps) samples, at least 1)."""
 
 WIDE_WINDOW_S = 0.5
 """Default half-width of the paper's wide window, seconds (K = round(0.5 fps) samples, at least k)."""
-
-MAX_SPACING_S = 2.5
-"""Default coarsest knot spacing, seconds: the uniform start of the knot refinement (a still pose keeps it)."""
-
-ERROR_BOUND = 0.005
-"""Default error bound of robust_fit: 5 mm, meant for positions in metres (pass your own for angles)."""
 
 GAP_FACTOR = 2.0
 """A stretch without usable samples longer than this many median sample spacings is a gap to bridge."""
@@ -39,140 +29,6 @@ BRIDGE_MARGIN = 0.25
 
 MAD_TO_SIGMA = 1.482602218505602
 """1 / Phi^-1(3/4): the median absolute deviation of a normal variable times this is its sigma."""
-
-
-# ----------------------------------------------------------------------------------------------------------------
-# The spline and its Bezier form
-
-
-@dataclass(frozen=True)
-class BezierKeys:
-    """One Bezier key per knot; the segment between two keys equals the spline's cubic exactly.
-
-    Attributes
-    ----------
-    time : array, shape (K,), frames
-    value : array, shape (K, D)
-    left_time, right_time : arrays, shape (K,), frames (handle positions on the time axis)
-    left_value, right_value : arrays, shape (K, D)
-    """
-
-    time: np.ndarray
-    value: np.ndarray
-    left_time: np.ndarray
-    left_value: np.ndarray
-    right_time: np.ndarray
-    right_value: np.ndarray
-
-
-@dataclass(frozen=True, eq=False)
-class Spline:
-    """A clamped cubic B-spline with one knot vector shared by all D dimensions.
-
-    Attributes
-    ----------
-    t : array, shape (n_coef + k + 1,), frames
-        Full knot vector: the first and last knot repeated k + 1 times, the interior knots simple
-        and strictly increasing (so the spline is C2 everywhere).
-    c : array, shape (n_coef, D)
-        B-spline coefficients, in the units of the fitted values.
-    k : int
-        Degree, 3.
-    """
-
-    t: np.ndarray
-    c: np.ndarray
-    k: int = DEGREE
-
-    def __post_init__(self) -> None:
-        t = np.array(self.t, dtype=np.float64).reshape(-1)
-        c = np.array(self.c, dtype=np.float64)
-        k = self.k
-        if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or k < 1:
-            raise InputError(f"spline degree k must be a positive integer, got {k!r}")
-        k = int(k)
-        if c.ndim == 1:
-            c = c[:, None]
-        if c.ndim != 2:
-            raise InputError(f"spline coefficients must have shape (n_coef, D), got {c.shape}")
-        if t.size < 2 * (k + 1) or c.shape[0] != t.size - k - 1:
-            raise InputError(f"a degree-{k} spline with {t.size} knots needs {t.size - k - 1} coefficients "
-                             f"(and at least {2 * (k + 1)} knots), got {c.shape[0]}")
-        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(c))):
-            raise InputError("spline knots and coefficients must be finite numbers")
-        inner = t[k:t.size - k]
-        if np.any(t[:k + 1] != t[0]) or np.any(t[-k - 1:] != t[-1]) or np.any(np.diff(inner) <= 0):
-            raise InputError("the knot vector must repeat its first and last knot k + 1 times and increase "
-                             "strictly in between")
-        t.setflags(write=False)
-        c.setflags(write=False)
-        object.__setattr__(self, "t", t)
-        object.__setattr__(self, "c", c)
-        object.__setattr__(self, "k", k)
-
-    @property
-    def keyframes(self) -> np.ndarray:
-        """The distinct knots, frames, shape (K,): where the Bezier keys go."""
-        return self.t[self.k:self.t.size - self.k].copy()
-
-    @property
-    def dim(self) -> int:
-        """Number of dimensions D."""
-        return int(self.c.shape[1])
-
-    def bspline(self) -> BSpline:
-        """The scipy BSpline (extrapolates the end polynomials outside the knot range)."""
-        return BSpline(self.t, self.c, self.k, extrapolate=True)
-
-    def __call__(self, x, nu: int = 0) -> np.ndarray:
-        """Values (nu = 0) or nu-th derivatives (per frame^nu) at frames x, shape (len(x), D)."""
-        xx = np.asarray(x, dtype=np.float64).reshape(-1)
-        return np.asarray(self.bspline()(xx, nu=nu)).reshape(xx.size, self.dim)
-
-    def to_bezier(self) -> BezierKeys:
-        """One Bezier key per knot, handles at ``t_i -+ h/3`` with values ``s(t_i) -+ h/3 s'(t_i)``.
-
-        h is the length of the adjacent interval on that side (for the outer handles of the first and
-        last key, the one interval they have). Each segment's time control points are then equally
-        spaced, so time is linear in the Bezier parameter and the value is the spline's cubic exactly.
-        """
-        kf = self.keyframes
-        val = self(kf)
-        der = self(kf, nu=1)
-        if kf.size == 1:  # pragma: no cover - a clamped spline has at least two distinct knots
-            raise InputError("a spline needs two distinct knots")
-        h = np.diff(kf)
-        h_left = np.concatenate([h[:1], h]) / 3.0
-        h_right = np.concatenate([h, h[-1:]]) / 3.0
-        return BezierKeys(
-            time=kf, value=val,
-            left_time=kf - h_left, left_value=val - h_left[:, None] * der,
-            right_time=kf + h_right, right_value=val + h_right[:, None] * der,
-        )
-
-    def to_dict(self) -> dict:
-        """A JSON-ready dict: ``{"type": "bspline", "k": 3, "t": [...], "c": [[...], ...]}``."""
-        return {"type": "bspline", "k": self.k, "t": self.t.tolist(), "c": self.c.tolist()}
-
-    @classmethod
-    def from_dict(cls, d: dict, source: str | None = None) -> "Spline":
-        """The inverse of to_dict; ``source`` (a file path) is named in errors."""
-        if not isinstance(d, dict):
-            raise InputError(f"a spline must be a JSON object, got {type(d).__name__}", path=source)
-        if d.get("type", "bspline") != "bspline":
-            raise InputError(f"spline type must be 'bspline', got {d.get('type')!r}", path=source)
-        for key in ("t", "c"):
-            if key not in d:
-                raise InputError(f"a spline needs '{key}'", path=source)
-        try:
-            t = np.asarray(d["t"], dtype=np.float64)
-            c = np.asarray(d["c"], dtype=np.float64)
-        except (TypeError, ValueError) as e:
-            raise InputError(f"spline 't' and 'c' must be numbers: {e}", path=source) from None
-        try:
-            return cls(t, c, d.get("k", DEGREE))
-        except InputError as e:
-            raise InputError(e.message, path=source) from None
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -221,16 +77,6 @@ def _check_positive(value, name: str) -> float:
             or not math.isfinite(value) or value <= 0:
         raise InputError(f"{name} must be a positive number, got {value!r}")
     return float(value)
-
-
-def _bound_per_dim(error_bound, d: int) -> np.ndarray:
-    eb = np.asarray(error_bound, dtype=np.float64)
-    if eb.ndim == 0:
-        eb = np.full(d, float(eb))
-    if eb.shape != (d,) or not np.all(np.isfinite(eb)) or np.any(eb <= 0):
-        raise InputError(f"error_bound must be a positive number or {d} positive numbers (one per dimension), "
-                         f"got {error_bound!r}")
-    return eb
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -334,6 +180,13 @@ def _paper_weights_dense(v: np.ndarray, ok: np.ndarray, k: int, big_k: int) -> n
     d_mean = np.where(d_cnt > 0, d_sum / np.maximum(d_cnt, 1), 0.0)
     w = np.where(defined & (d_mean > 0), d / np.where(d_mean > 0, d_mean, 1.0), 0.0)
     return np.where(ok, 1.0 / (w + 1.0), 0.0)
+
+
+def strength_weights(weights: np.ndarray, valid: np.ndarray, strength: float) -> np.ndarray:
+    """Filter strength s in [0, 1] as an exponent on the paper's weights: ``weight ** (2 s)``, 0 where not valid.
+
+    s = 0.5 is the paper exactly (1 / (w_j + 1)); s = 0 is plain least squares; s = 1 squares the weights."""
+    return np.where(valid, np.power(np.maximum(weights, 1e-12), 2.0 * strength), 0.0)
 
 
 def estimate_noise(x, valid) -> np.ndarray:
@@ -514,10 +367,10 @@ def _design(first: np.ndarray, vals: np.ndarray, n_coef: int) -> csr_matrix:
 
 
 def _solve_weighted(t: np.ndarray, xs: np.ndarray, ys: np.ndarray, ws: np.ndarray,
-                    bridge: bool = True) -> tuple[np.ndarray, np.ndarray]:
+                    bridge: bool = True) -> np.ndarray:
     """Minimise ``sum_i ws_i |ys_i - s(xs_i)|^2`` (+ the bridge penalty) by the banded normal equations.
 
-    Returns the coefficients (n_coef, D) and the fitted values s(xs), shape (N, D).
+    Returns the coefficients, shape (n_coef, D).
     """
     k = DEGREE
     n_coef = t.size - k - 1
@@ -530,8 +383,7 @@ def _solve_weighted(t: np.ndarray, xs: np.ndarray, ys: np.ndarray, ws: np.ndarra
     if spans.size:
         # lambda = rho tau^4 with rho = weight per frame (mean weight / spacing), tau = BRIDGE_TAU spacings
         _add_bridge_penalty(ab, t, spans, float(np.mean(ws)) / med * (BRIDGE_TAU * med) ** 4)
-    c = solveh_banded(ab, rhs, lower=True, check_finite=False)
-    return c, np.asarray(design @ c)
+    return solveh_banded(ab, rhs, lower=True, check_finite=False)
 
 
 def fit_lsq(frames, x, weights, knots) -> Spline:
@@ -571,20 +423,19 @@ def fit_lsq(frames, x, weights, knots) -> Spline:
     fs, vs, ws = f[use], v[use], w[use]
     if fs[0] < b[0] or fs[-1] > b[-1]:
         raise InputError(f"the knots [{b[0]:g}, {b[-1]:g}] must cover the samples [{fs[0]:g}, {fs[-1]:g}]")
-    return _fit_used(fs, vs, ws, b)[0]
+    return _fit_used(fs, vs, ws, b)
 
 
-def _fit_used(fs: np.ndarray, vs: np.ndarray, ws: np.ndarray, b: np.ndarray) -> tuple[Spline, np.ndarray]:
-    """fit_lsq on the usable samples only (checked, sorted, weight > 0); also returns s(fs), shape (N, D)."""
+def _fit_used(fs: np.ndarray, vs: np.ndarray, ws: np.ndarray, b: np.ndarray) -> Spline:
+    """fit_lsq on the usable samples only (checked, sorted, weight > 0)."""
     b = _guard_knots(fs, b)
     t = full_knots(b)
     if fs.size < DEGREE + 1:
-        spline = Spline(t, _low_degree(fs, vs, ws, t), DEGREE)
-        return spline, spline(fs)
-    c, fitted = _solve_weighted(t, fs, vs, ws)
+        return Spline(t, _low_degree(fs, vs, ws, t), DEGREE)
+    c = _solve_weighted(t, fs, vs, ws)
     if not np.all(np.isfinite(c)):  # pragma: no cover - excluded by the knot guard
         raise CaptureError("the spline fit is singular: too few samples for the knots")
-    return Spline(t, c, DEGREE), fitted
+    return Spline(t, c, DEGREE)
 
 
 def _low_degree(fs: np.ndarray, vs: np.ndarray, ws: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -602,186 +453,3 @@ def _low_degree(fs: np.ndarray, vs: np.ndarray, ws: np.ndarray, t: np.ndarray) -
     for a_ in range(DEGREE + 1):
         mat[np.arange(DEGREE + 1), first + a_] = vals[:, a_]
     return np.linalg.solve(mat, yg.reshape(DEGREE + 1, -1))
-
-
-# ----------------------------------------------------------------------------------------------------------------
-# Adaptive knots
-
-
-def _uniform_knots(frames: np.ndarray, spacing: float) -> np.ndarray:
-    """Knots at the sample times nearest to a uniform grid of at most ``spacing`` frames from first to last frame."""
-    lo, hi = frames[0], frames[-1]
-    if hi <= lo:
-        return np.array([lo, lo + 1.0])
-    m = max(1, int(math.ceil((hi - lo) / spacing - 1e-9)))
-    grid = lo + (hi - lo) * np.arange(m + 1) / m
-    return np.unique(_snap(frames, grid))
-
-
-def _snap(frames: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """The sample time nearest to each time."""
-    if frames.size == 1:
-        return np.full(np.shape(times), frames[0])
-    i = np.clip(np.searchsorted(frames, times), 1, frames.size - 1)
-    left = frames[i - 1]
-    right = frames[i]
-    return np.where(times - left <= right - times, left, right)
-
-
-def _split_points(sites: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Where to bisect each span (lo, hi): the sample time nearest the middle of the samples inside it.
-
-    In a span without gaps that is the sample nearest the span's middle; in a span with a gap the
-    knot goes among the samples, so that both halves keep samples (a knot in a gap would be removed
-    again by fit_lsq's guard).
-    """
-    a = np.searchsorted(sites, lo, side="right")
-    e = np.searchsorted(sites, hi, side="left") - 1
-    a = np.minimum(a, sites.size - 1)
-    e = np.clip(e, 0, sites.size - 1)
-    target = np.where(e >= a, (sites[a] + sites[e]) / 2, (lo + hi) / 2)
-    return _snap(sites, target)
-
-
-def span_rms(frames, x, weights, spline: Spline) -> np.ndarray:
-    """Weighted RMS residual per knot span and dimension, shape (K - 1, D); NaN for a span without samples.
-
-    ``rms[j, d] = sqrt(sum_i w_i (x_id - s_d(t_i))^2 / sum_i w_i)`` over the samples i with w_i > 0 in
-    ``[b_j, b_{j+1})`` (the last span closed).
-    """
-    f = _check_frames(frames)
-    v = _check_values(x, f.size)
-    w = _check_weights(weights, f.size)
-    use = (w > 0) & np.all(np.isfinite(v), axis=1)
-    return _span_rms(spline.keyframes, f[use], v[use], w[use], spline(f[use]))
-
-
-def _span_rms(b: np.ndarray, fs: np.ndarray, vs: np.ndarray, ws: np.ndarray, fitted: np.ndarray) -> np.ndarray:
-    m = b.size - 1
-    # fs is sorted: span j holds the samples [start_j, start_{j+1}) (a sample on a knot opens its span)
-    start = np.searchsorted(fs, b[:-1], side="left")
-    start[0] = 0
-    stop = np.append(start[1:], fs.size)
-    has = stop > start
-    out = np.full((m, vs.shape[1]), np.nan)
-    if np.any(has):
-        idx = start[has]
-        e = np.add.reduceat(ws[:, None] * (vs - fitted) ** 2, idx, axis=0)
-        wsum = np.add.reduceat(ws, idx)
-        out[has] = np.sqrt(np.maximum(e, 0.0) / np.where(wsum > 0, wsum, 1.0)[:, None])
-    return out
-
-
-def span_tolerance(x, valid, error_bound) -> np.ndarray:
-    """Per-dimension residual tolerance ``sqrt(error_bound^2 + sigma^2)``, sigma from estimate_noise, shape (D,)."""
-    v = np.asarray(x, dtype=np.float64)
-    if v.ndim == 1:
-        v = v[:, None]
-    eb = _bound_per_dim(error_bound, v.shape[1])
-    return np.sqrt(eb ** 2 + estimate_noise(v, valid) ** 2)
-
-
-def select_knots(frames, x, weights, fps: float, error_bound, min_spacing_frames: float = 2,
-                 max_spacing_s: float = MAX_SPACING_S, max_rounds: int = 32) -> np.ndarray:
-    """Adaptive knots (the keyframes): bisect every span whose weighted residual exceeds the tolerance.
-
-    Start with uniform knots at most ``max_spacing_s`` apart (snapped to sample times), fit
-    (fit_lsq), then in each round bisect, all at once, every span j that fails
-    ``rms[j, d] <= sqrt(error_bound_d^2 + sigma_d^2)`` for some dimension d (rms: span_rms, sigma:
-    estimate_noise on the samples with a positive weight), at the sample time nearest its middle,
-    unless either half would be shorter than ``min_spacing_frames``. Stop when no span can be
-    bisected. Each round costs one O(F) fit; the number of rounds is about
-    log2(max spacing / min spacing).
-
-    Parameters
-    ----------
-    frames : array, shape (F,), frames, strictly increasing
-    x : array, shape (F, D) or (F,)
-    weights : array, shape (F,), >= 0 (0 = missing), e.g. paper_weights
-    fps : float
-    error_bound : float or array (D,), units of x, > 0
-    min_spacing_frames : float, frames, > 0
-    max_spacing_s : float, seconds, > 0
-    max_rounds : int
-
-    Returns
-    -------
-    knots : array, shape (K,), frames: the knots fit_lsq keeps (already guarded)
-    """
-    return _select(frames, x, weights, fps, error_bound, min_spacing_frames, max_spacing_s, max_rounds)[0]
-
-
-def _select(frames, x, weights, fps, error_bound, min_spacing_frames, max_spacing_s, max_rounds):
-    f = _check_frames(frames)
-    v = _check_values(x, f.size)
-    w = _check_weights(weights, f.size)
-    fps = _check_positive(fps, "fps")
-    min_sp = _check_positive(min_spacing_frames, "min_spacing_frames")
-    max_sp = _check_positive(max_spacing_s, "max_spacing_s") * fps
-    tol = span_tolerance(v, w > 0, error_bound)
-    use = (w > 0) & np.all(np.isfinite(v), axis=1)
-    if not np.any(use):
-        raise CaptureError("nothing to fit: every sample is missing or has weight 0")
-    fs, vs, ws = f[use], v[use], w[use]
-    b = _uniform_knots(f, max(max_sp, min_sp))
-    spline, fitted = _fit_used(fs, vs, ws, b)
-    for _ in range(max_rounds):
-        b = spline.keyframes
-        rms = _span_rms(b, fs, vs, ws, fitted)
-        bad = np.any(rms > tol[None, :], axis=1)      # NaN (no samples) compares False
-        if not np.any(bad):
-            break
-        lo, hi = b[:-1][bad], b[1:][bad]
-        mid = _split_points(fs, lo, hi)
-        ok = (mid - lo >= min_sp) & (hi - mid >= min_sp)
-        if not np.any(ok):
-            break
-        b = np.union1d(b, mid[ok])
-        spline, fitted = _fit_used(fs, vs, ws, b)
-    return spline.keyframes, spline
-
-
-def robust_fit(frames, x, valid, fps: float, error_bound=ERROR_BOUND, knots=None, iterations: int = 2,
-               local_window_s: float = LOCAL_WINDOW_S, wide_window_s: float = WIDE_WINDOW_S,
-               min_spacing_frames: float = 2, max_spacing_s: float = MAX_SPACING_S) -> tuple[Spline, np.ndarray]:
-    """The paper's robust fit: paper_weights, select_knots (unless knots are given), fit_lsq.
-
-    ``iterations=1`` is the paper: weights from the data. Each further pass multiplies those data
-    weights by the paper's formula applied to the residuals ``x - s(frames)`` of the previous pass
-    (the motion removed, only outliers stand out), then selects knots from scratch and fits again.
-    The default, 2, cut the RMS error against the truth by 40-55 % on takes with 2.5 % outliers of
-    5 cm (docs/spline.md) and gives fewer keys.
-
-    Parameters
-    ----------
-    frames : array, shape (F,), frames, strictly increasing
-    x : array, shape (F, D) or (F,); NaN = missing
-    valid : array of bool, shape (F,)
-    fps : float
-    error_bound : float or array (D,), units of x
-    knots : array, shape (K,), optional
-        Fixed knots (frames); skips the knot selection.
-    iterations : int, >= 1
-
-    Returns
-    -------
-    spline : Spline
-    weights : array, shape (F,): the weights of the last pass (0 = missing)
-    """
-    f = _check_frames(frames)
-    v = _check_values(x, f.size)
-    ok = _check_valid(valid, f.size) & np.all(np.isfinite(v), axis=1)
-    if isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer)) or iterations < 1:
-        raise InputError(f"iterations must be an integer >= 1, got {iterations!r}")
-    w_data = paper_weights(v, ok, fps, local_window_s, wide_window_s, frames=f)
-    w = w_data
-    spline = None
-    for it in range(int(iterations)):
-        if it > 0:
-            res = np.where(ok[:, None], v - spline(f), np.nan)
-            w = w_data * paper_weights(res, ok, fps, local_window_s, wide_window_s, frames=f)
-        if knots is None:
-            spline = _select(f, v, w, fps, error_bound, min_spacing_frames, max_spacing_s, 32)[1]
-        else:
-            spline = fit_lsq(f, v, w, knots)
-    return spline, w

@@ -11,9 +11,7 @@ from ..cameras import Camera
 from ..data import Tracks2D
 from ..errors import CaptureError, InputError
 from ..names import EFFECTORS
-
-MAX_ERROR_PX = 15.0
-"""Default per-view reprojection error (pixels) above which, with 3 or more views, a view is dropped."""
+from .options import default
 
 MIN_ANGLE_DEG = 0.5
 """Default smallest triangulation angle: the widest pair of used rays must open at least this much."""
@@ -57,7 +55,7 @@ class Triangulation:
     n_views: np.ndarray
     cameras: tuple
     single_view: Tracks2D
-    max_error_px: float = MAX_ERROR_PX
+    max_error_px: float = default("max_reprojection_px")
     min_confidence: float = MIN_CONFIDENCE
 
 
@@ -176,7 +174,7 @@ def triangulate_points(
     uv: np.ndarray,
     confidence: np.ndarray | None = None,
     *,
-    max_error_px: float = MAX_ERROR_PX,
+    max_error_px: float = default("max_reprojection_px"),
     min_confidence: float = MIN_CONFIDENCE,
     min_angle_deg: float = MIN_ANGLE_DEG,
     refine: int = 1,
@@ -293,7 +291,7 @@ def triangulate(
     cameras,
     tracks2d: Tracks2D,
     *,
-    max_error_px: float = MAX_ERROR_PX,
+    max_error_px: float = default("max_reprojection_px"),
     min_confidence: float = MIN_CONFIDENCE,
     min_angle_deg: float = MIN_ANGLE_DEG,
     refine: int = 1,

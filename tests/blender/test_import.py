@@ -77,7 +77,7 @@ def test_blender_camera_projects_like_opencv(ext, rng, size, K):
 def test_real_calibration_cameras(ext):
     import bpy
 
-    fmt = ext_module("core.formats.calibration")
+    fmt = ext_module("core.formats")
     imp = ext_module("addon.importer")
     cams = fmt.read_calibration(shared_data("multiview", "pose2sim_balancing", "Calib_qualisys.toml"))
     scene = bpy.context.scene

@@ -139,7 +139,7 @@ def moved(yaw, offset):
 def random_motion(rng, body, seconds=3.0, knot_step=8, frame_start=1):
     from core.solve.kinematics import JointLimits, forward_kinematics
     from core.motion import Motion
-    from core.solve.spline import Spline
+    from core.curve import Spline
 
     n = int(seconds * FPS)
     frames = np.arange(frame_start, frame_start + n)
