@@ -14,7 +14,7 @@ import numpy as np
 
 from .boards import Board, Detection, check_chessboard_size, diagnose
 from ..cameras import Camera, check_rig, distort_normalized
-from ..errors import CalibrationError, InputError
+from ..errors import CalibrationError, InputError, option_ref
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm")
 COVERAGE_GRID = 10
@@ -140,7 +140,8 @@ def collect_views(sources: dict, board: Board, every: int = 1, progress=None) ->
     if not isinstance(every, int) or every < 1:
         raise InputError(f"every must be a whole number >= 1, got {every!r}")
     if not sources:
-        raise InputError("no camera given: pass at least one --camera NAME PATH")
+        raise InputError(f"no camera given: give at least one camera and its images ({option_ref('camera')} NAME "
+                         "PATH)")
     out = []
     n = len(sources)
     for ci, (name, src) in enumerate(sources.items()):

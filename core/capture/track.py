@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..data import Tracks2D
-from ..errors import InputError
+from ..errors import InputError, option_ref
 from .markers import MarkerSet
 from ..names import EFFECTORS
 
@@ -184,7 +184,8 @@ def track_videos(videos: dict, markers: MarkerSet | None = None, every: int = 1,
     """
     markers = markers or MarkerSet()
     if not videos:
-        raise InputError("no video given: pass at least one --camera NAME VIDEO")
+        raise InputError(f"no video given: give at least one camera and its video ({option_ref('camera')} NAME "
+                         "VIDEO)")
     if not isinstance(every, int) or every < 1:
         raise InputError(f"every must be a whole number >= 1, got {every!r}")
     infos = {n: video_info(p) for n, p in videos.items()}

@@ -7,25 +7,18 @@ import argparse
 import sys
 import traceback
 
-from ..errors import InputError, RetargetError
-
-# Modules that add sub-commands: each has ``register(subparsers)`` adding parsers whose
-# ``func(args) -> int`` does the work. Imported lazily so ``--help`` stays fast.
-COMMAND_MODULES = ("solve", "capture", "sample")
+from ..errors import RetargetError
+from .common import message
 
 
 def build_parser() -> argparse.ArgumentParser:
-    import importlib
+    """The parser of every sub-command: each module's ``register(subparsers)`` adds parsers whose ``func(args) ->
+    int`` does the work (the modules import the core lazily, so ``--help`` stays fast)."""
+    from . import capture, sample, solve
 
     p = argparse.ArgumentParser(prog="python -m core", description=__doc__)
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        try:
-            mod = importlib.import_module(f".{name}", __package__)
-        except ModuleNotFoundError as e:
-            if e.name and e.name.endswith(name):
-                continue
-            raise
+    for mod in (solve, capture, sample):
         mod.register(sub)
     return p
 
@@ -49,32 +42,3 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
         print(f"error: unexpected {type(e).__name__}: {e} (run with --debug for the traceback)", file=sys.stderr)
         return 1
-
-
-def flag(option: str) -> str:
-    """The command-line flag of an option or input: ``"max_reprojection_px"`` -> ``"--max-reprojection-px"``
-    (every flag of ``python -m core`` is its option's name with dashes)."""
-    return "--" + option.replace("_", "-")
-
-
-def message(error: Exception) -> str:
-    """An error as the command line says it: the options it names worded as flags (core.errors.InputError.text)."""
-    return error.text(flag) if isinstance(error, InputError) else str(error)
-
-
-def progress_printer(label: str):
-    """A ``progress(fraction)`` callback that prints a one-line bar on stderr when it is a terminal."""
-    state = {"last": -1}
-
-    def progress(fraction: float) -> None:
-        pct = int(max(0.0, min(1.0, fraction)) * 100)
-        if pct == state["last"]:
-            return
-        state["last"] = pct
-        end = "\n" if pct >= 100 else ""
-        if sys.stderr.isatty():
-            print(f"\r{label}: {pct:3d}%", end=end, file=sys.stderr, flush=True)
-        elif pct % 25 == 0:
-            print(f"{label}: {pct:3d}%", file=sys.stderr, flush=True)
-
-    return progress

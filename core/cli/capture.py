@@ -87,7 +87,7 @@ def _markers(args):
 def run_calibrate(args) -> int:
     from ..capture.boards import Board
     from ..capture.calibrate import calibrate, format_report, write_calibration
-    from . import progress_printer
+    from .common import progress_printer
     from ..errors import InputError
 
     if args.board == "charuco" and args.marker_mm is None:
@@ -114,7 +114,7 @@ def run_calibrate(args) -> int:
 
 
 def run_track(args) -> int:
-    from . import progress_printer
+    from .common import progress_printer
     from ..errors import InputError
     from ..formats.tracks2d import write_tracks2d_csv
     from ..names import EFFECTORS

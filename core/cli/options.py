@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import argparse
 
-from . import flag
+from .common import flag
 
 
 METAVARS = {"m": "M", "px": "PX", "frames/s": "FPS", "deg": "DEG"}

@@ -66,7 +66,7 @@ def solve_options(args):
 def run_solve(args) -> int:
     from ..formats.registry import load_capture
     from ..solve.pipeline import solve
-    from . import progress_printer
+    from .common import progress_printer
 
     if args.tracks3d is None and (args.calibration is None or args.tracks2d is None):
         raise InputError(f"give {option_ref('calibration')} CAL {option_ref('tracks2d')} TRACKS, or "
