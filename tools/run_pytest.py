@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Run pytest and leave with os._exit: bpy can hang or crash at interpreter exit (BLENDER_NOTES.md)."""
+"""Run pytest and leave with os._exit: bpy can hang or crash at interpreter exit (docs/blender_notes.md)."""
 
 import os
 import sys

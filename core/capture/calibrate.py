@@ -135,7 +135,7 @@ def collect_views(sources: dict, board: Board, every: int = 1, progress=None) ->
     ------
     InputError / CalibrationError
         Unreadable input, images of different sizes within a camera, or no board found in any image of a
-        camera (the message says which parameter is probably wrong, see :func:`core.boards.diagnose`).
+        camera (the message says which parameter is probably wrong, see :func:`core.capture.boards.diagnose`).
     """
     if not isinstance(every, int) or every < 1:
         raise InputError(f"every must be a whole number >= 1, got {every!r}")

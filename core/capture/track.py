@@ -170,7 +170,7 @@ def track_videos(videos: dict, markers: MarkerSet | None = None, every: int = 1,
     Parameters
     ----------
     videos : dict camera name -> video path
-    markers : MarkerSet, optional (the defaults of core.markers)
+    markers : MarkerSet, optional (the defaults of core.capture.markers)
     every : int, track every n-th frame (frame numbers stay the video's)
     fps : float, optional; default the first video's frame rate
     progress : callable(fraction), optional; one call sequence for all cameras together

@@ -303,7 +303,7 @@ def _range(progress, lo: float, hi: float):
 
 def triangulate_chunked(cameras, tracks2d: Tracks2D, max_error_px: float, progress=None,
                         chunk_frames: int | None = None):
-    """core.triangulate.triangulate over ``chunk_frames`` frames at a time (default TRIANGULATE_CHUNK_FRAMES),
+    """core.solve.triangulate.triangulate over ``chunk_frames`` frames at a time (default TRIANGULATE_CHUNK_FRAMES),
     calling ``progress(fraction done)`` after each chunk; the result equals one call on the whole take."""
     report = progress or (lambda f: None)
     n = int(chunk_frames or TRIANGULATE_CHUNK_FRAMES)
@@ -338,7 +338,7 @@ def check_capture(capture: Capture, fps: float) -> None:
 
     Checks: a frame rate in (0, 10000]; tracks present and of the right type; at least one frame; no
     inf or out-of-range value (pixels beyond +-1e6, positions beyond +-1e5 m: the readers' limits in
-    core.formats.common); a valid rig (core.cameras.check_rig); frame numbers whose range is at most
+    core.fileio); a valid rig (core.cameras.check_rig); frame numbers whose range is at most
     ``MAX_GAP_FACTOR * F + MAX_GAP_FRAMES`` frames (a take with F frames numbered 0 and 10^12 would
     otherwise fill a terabyte-long timeline).
     """
