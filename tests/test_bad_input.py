@@ -389,7 +389,9 @@ def test_load_capture_names_the_file(tmp_path, take):
     write_tracks3d_csv(t3, tmp_path / "t.csv")
     for p in (tmp_path / "t.trc", tmp_path / "t.csv"):
         cap = load_capture(tracks3d=p)
-        assert cap.tracks3d.frames.size == t3.frames.size
+        np.testing.assert_array_equal(cap.tracks3d.frames - cap.tracks3d.frames[0], t3.frames - t3.frames[0])
+        np.testing.assert_allclose(cap.tracks3d.points, t3.points, rtol=1e-12, atol=1e-12, equal_nan=True)
+        assert cap.fps == cap.tracks3d.fps == 30.0 and cap.sources == {"tracks3d": str(p)}
 
 
 # --------------------------------------------------------------------------------------------- capture front end
@@ -424,6 +426,20 @@ def test_capture_front_end_inputs(tmp_path):
 
 
 def test_save_body_round_trip(tmp_path):
-    save_body(default_body(1.6), tmp_path / "b.json")
-    assert load_body(tmp_path / "b.json").head_height == pytest.approx(default_body(1.6).head_height)
-    assert Path(tmp_path / "b.json").read_text().startswith("{")
+    """A body with every value its own (no proportion shared with the default) reads back exactly, and the file
+    is the documented JSON (docs/formats.md, Body JSON), read here with the json module."""
+    from core.body import Body
+    from core.names import LIMB_ROOTS, LIMB_SEGMENTS
+
+    rng = np.random.default_rng(16)
+    offsets = {k: rng.uniform(-0.5, 0.5, 3) for k in LIMB_ROOTS}
+    lengths = {s: float(rng.uniform(0.2, 0.6)) for pair in LIMB_SEGMENTS for s in pair}
+    body = Body(1.4321, offsets, lengths)
+    save_body(body, tmp_path / "b.json")
+    back = load_body(tmp_path / "b.json")
+    assert back.head_height == body.head_height and back.lengths == body.lengths
+    for k in LIMB_ROOTS:
+        np.testing.assert_array_equal(back.offsets[k], offsets[k])
+    doc = json.loads(Path(tmp_path / "b.json").read_text())
+    assert doc["head_height"] == 1.4321 and doc["lengths"] == lengths
+    assert {k: v for k, v in doc["offsets"].items()} == {k: v.tolist() for k, v in offsets.items()}

@@ -22,7 +22,8 @@ print(len(names))
 def test_core_imports_without_bpy():
     r = subprocess.run([sys.executable, "-c", CODE], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert int(r.stdout.strip()) >= 5
+    files = [q for q in (ROOT / "core").rglob("*.py") if q.name != "__main__.py" and "__pycache__" not in q.parts]
+    assert int(r.stdout.strip()) == len(files) - 1   # every module but core/__init__.py itself was imported
 
 
 def test_core_never_names_blender_modules():

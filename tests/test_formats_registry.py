@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from support import ROOT
-from core.data import Capture, Tracks2D
+from core.data import Capture
 from core.errors import CalibrationError, FormatError, InputError
 from core.formats import registry as R
 from core.formats import write_calibration_opencv, write_calibration_toml, write_tracks2d_csv, write_tracks3d
@@ -260,4 +260,7 @@ def test_discover_take_finds_each_layout(tmp_path, take):
 def test_a_discovered_take_loads(take):
     t = R.discover_take(take["dir"])
     cap = R.load_capture(**t.as_dict())
-    assert isinstance(cap.tracks2d, Tracks2D) and [c.name for c in cap.cameras] == list(cap.tracks2d.cameras)
+    ref = take["tracks2d"]
+    assert [c.name for c in cap.cameras] == list(cap.tracks2d.cameras) == list(ref.cameras)
+    np.testing.assert_array_equal(cap.tracks2d.points, ref.points)
+    np.testing.assert_array_equal(cap.tracks2d.confidence, ref.confidence)

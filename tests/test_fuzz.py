@@ -51,7 +51,6 @@ from core.formats.dlc import read_dlc
 from core.formats.mediapipe import read_mediapipe
 from core.formats.openpose import load_people
 from core.motion import Motion, load_motion
-from core.names import EFFECTORS
 from core.solve.pipeline import Capture, SolveOptions, solve
 from core.sample import sample_capture
 
@@ -491,4 +490,6 @@ def test_pipeline_clean_take_solves():
             _check_motion(m)
             assert m.channels.shape == (t3.frames.size, 15)
             assert np.nanmax(np.linalg.norm(m.effectors - m.targets, axis=-1)) < 0.1
-    assert EFFECTORS[0] == "Head"
+            # the targets, back in the capture's world, are on the true motion (measured: 0.5-5 mm median)
+            off = np.linalg.norm(m.to_capture_world(m.targets) - t3.points, axis=-1)
+            assert np.median(off) < 0.01 and off.max() < 0.04

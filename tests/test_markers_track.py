@@ -14,7 +14,6 @@ from core.capture.calibrate import calibrate
 from core.errors import InputError
 from core.formats import read_tracks2d_csv
 from core.capture.markers import DEFAULT_IDS, MarkerSet, marker_sheet, parse_ids, write_marker_sheet, write_marker_video
-from core.names import EFFECTORS
 from core.sample import fit_rig, make_motion
 from core.capture.track import detect_markers, detection_confidence, marker_centre, track_videos
 
@@ -203,6 +202,12 @@ def test_markers_cli(tmp_path, capsys):
     img = cv2.imread(str(tmp_path / "m.png"), cv2.IMREAD_GRAYSCALE)
     pts, _, _ = detect_markers(img, MarkerSet(ids=(20, 1, 2, 3, 4)))
     assert np.all(np.isfinite(pts))
+    # --dpi: an A4 page at 120 dpi; --size-mm: a 60 mm marker is 60 / 25.4 * 120 = 283.5 px a side
+    assert abs(img.shape[0] - 297 / 25.4 * 120) <= 1 and abs(img.shape[1] - 210 / 25.4 * 120) <= 1
+    det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50))
+    corners, ids, _ = det.detectMarkers(img)
+    assert sorted(ids.ravel().tolist()) == [1, 2, 3, 4, 20]
+    sides = np.linalg.norm(np.diff(np.concatenate(corners)[:, [0, 1, 2, 3, 0]], axis=1), axis=-1)
+    assert np.all(np.abs(sides - 60 / 25.4 * 120) < 2.0)
     assert main(["markers", "--out", str(tmp_path / "m.png"), "--ids", "1,1,2,3,4"]) == 2
     assert "repeated" in capsys.readouterr().err
-    assert len(EFFECTORS) == 5

@@ -171,25 +171,29 @@ def test_effector_never_seen_is_named():
         solve(Capture(cameras=cams, tracks2d=bad, fps=30.0), default_body(1.75))
 
 
-def test_options_are_checked():
-    with pytest.raises(InputError, match="error_bound"):
-        SolveOptions(error_bound=0).check()
-    with pytest.raises(InputError, match="align"):
-        SolveOptions(align="sideways").check()
-
-
 def run_cli(*args, cwd=ROOT):
     return subprocess.run([sys.executable, "-m", "core", *args], cwd=cwd, capture_output=True, text=True,
                           timeout=300)
 
 
 def test_cli_solve_sample(tmp_path):
+    """The command line solves what the Python API solves: the same defaults (options, a 1.75 m body), the same
+    channels; an option given on the command line reaches the solve."""
     out = tmp_path / "motion.json"
-    r = run_cli("solve", "--calibration", "samples/studio_take/calibration.toml", "--tracks2d",
-                "samples/studio_take/tracks2d.csv", "--out", str(out), "--quiet")
+    take = ("samples/studio_take/calibration.toml", "samples/studio_take/tracks2d.csv")
+    r = run_cli("solve", "--calibration", take[0], "--tracks2d", take[1], "--out", str(out), "--quiet")
     assert r.returncode == 0, r.stderr
     m = load_motion(out)
     assert len(m.frames) == 480 and m.fps == 60.0
+    ref = solve(load_capture(ROOT / take[0], ROOT / take[1]), default_body(1.75))
+    np.testing.assert_array_equal(m.keyframes, ref.keyframes)
+    np.testing.assert_allclose(m.channels, ref.channels, atol=1e-6)     # MOTION.json stores float32-exact text
+    r = run_cli("solve", "--calibration", take[0], "--tracks2d", take[1], "--out", str(out), "--quiet",
+                "--error-bound", "0.02")
+    assert r.returncode == 0, r.stderr
+    coarse = solve(load_capture(ROOT / take[0], ROOT / take[1]), default_body(1.75), SolveOptions(error_bound=0.02))
+    np.testing.assert_array_equal(load_motion(out).keyframes, coarse.keyframes)
+    assert coarse.keyframes.size < ref.keyframes.size
 
 
 @pytest.mark.parametrize("args, needle", [

@@ -300,9 +300,18 @@ def test_write_sample_round_trips_through_the_readers(tmp_path):
 def test_cli_sample_writes_the_files(tmp_path, capsys):
     from core.cli import main
 
-    assert main(["sample", "--out", str(tmp_path / "x"), "--seconds", "1", "--fps", "20", "--seed", "3"]) == 0
+    assert main(["sample", "--out", str(tmp_path / "x"), "--seconds", "1", "--fps", "20", "--seed", "3",
+                 "--cameras", "3"]) == 0
     assert "tracks2d:" in capsys.readouterr().out
     assert sorted(p.name for p in (tmp_path / "x").iterdir()) == ["calibration.toml", "tracks2d.csv", "truth3d.csv"]
+    # every argument took effect: the files are what the library writes for the same arguments
+    write_sample(tmp_path / "ref", seconds=1.0, fps=20.0, seed=3, n_cameras=3)
+    for name in ("calibration.toml", "tracks2d.csv", "truth3d.csv"):
+        assert (tmp_path / "x" / name).read_bytes() == (tmp_path / "ref" / name).read_bytes(), name
+    from core.formats import read_tracks2d_csv
+
+    t2 = read_tracks2d_csv(tmp_path / "x" / "tracks2d.csv")
+    assert t2.fps == 20.0 and t2.frames[-1] == 19 and len(t2.cameras) == 3
     assert main(["sample", "--out", str(tmp_path / "y"), "--cameras", "1"]) == 2
     assert "--cameras must be at least 2" in capsys.readouterr().err
 
