@@ -121,6 +121,14 @@ def read_calibration_toml(path: str | Path) -> list[Camera]:
     ------
     CalibrationError
     """
+    return read_camera_tables(path, lambda key, table: key != "metadata", _camera_from_table,
+                              "no camera tables ([cam_1], [cam_2], ... with size, matrix, distortions, rotation, "
+                              "translation)")
+
+
+def read_camera_tables(path: str | Path, is_camera, build, none_found: str) -> list[Camera]:
+    """The cameras of a calibration TOML: ``build(key, table, path)`` for every top-level table that
+    ``is_camera(key, table)`` accepts, in file order, then the rig check (CalibrationError naming the file)."""
     import tomllib
 
     p = Path(path)
@@ -129,15 +137,35 @@ def read_calibration_toml(path: str | Path) -> list[Camera]:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise CalibrationError(f"not valid TOML: {e}", path=str(p)) from None
-    cams = []
-    for key, table in doc.items():
-        if key == "metadata" or not isinstance(table, dict):
-            continue
-        cams.append(_camera_from_table(key, table, p))
+    cams = [build(key, table, p) for key, table in doc.items() if isinstance(table, dict) and is_camera(key, table)]
     if not cams:
-        raise CalibrationError("no camera tables ([cam_1], [cam_2], ... with size, matrix, distortions, "
-                               "rotation, translation)", path=str(p))
+        raise CalibrationError(none_found, path=str(p))
     return _checked_rig(cams, p)
+
+
+def refuse_fisheye(table: dict, path: Path, where: str, advice: str) -> None:
+    """CalibrationError when a camera table says ``fisheye = true`` (or anything but a boolean)."""
+    fisheye = table.get("fisheye", False)
+    if not isinstance(fisheye, bool):
+        raise CalibrationError(f"expected true or false, got {fisheye!r}", path=str(path), where=f"{where}.fisheye")
+    if fisheye:
+        raise CalibrationError(f"fisheye cameras are not supported (fisheye = true): {advice}", path=str(path),
+                               where=f"{where}.fisheye")
+
+
+def table_geometry(table: dict, path: Path, where: str, rotation_shapes=((3,), (3, 3)),
+                   translation_shapes=((3,),)) -> tuple:
+    """``(size, K, dist, R, t)`` of a camera table (keys size, matrix, distortions, rotation, translation),
+    each checked with the table and key named in the error."""
+    size = _size(table["size"], path, f"{where}.size")
+    K = _intrinsics(_numbers(table["matrix"], ((3, 3),), path, f"{where}.matrix", "3x3 numbers"), path,
+                    f"{where}.matrix")
+    dist = _numbers(table["distortions"], DIST_SHAPES, path, f"{where}.distortions", DIST_WHAT).ravel()
+    rot = _numbers(table["rotation"], rotation_shapes, path, f"{where}.rotation",
+                   "a Rodrigues 3-vector or 3x3 numbers")
+    R = _rotation(rot, path, f"{where}.rotation")
+    t = _numbers(table["translation"], translation_shapes, path, f"{where}.translation", "3 numbers (metres)").ravel()
+    return size, K, dist, R, t
 
 
 def _camera_from_table(key: str, table: dict, path: Path) -> Camera:
@@ -145,23 +173,11 @@ def _camera_from_table(key: str, table: dict, path: Path) -> Camera:
     for k in ("size", "matrix", "distortions", "rotation", "translation"):
         if k not in table:
             raise CalibrationError(f"missing key '{k}'", path=str(path), where=where)
-    fisheye = table.get("fisheye", False)
-    if not isinstance(fisheye, bool):
-        raise CalibrationError(f"expected true or false, got {fisheye!r}", path=str(path), where=f"{where}.fisheye")
-    if fisheye:
-        raise CalibrationError("fisheye cameras are not supported (fisheye = true): calibrate with the pinhole "
-                               "+ distortion model (anipose: fisheye = false)", path=str(path), where=f"{where}.fisheye")
+    refuse_fisheye(table, path, where, "calibrate with the pinhole + distortion model (anipose: fisheye = false)")
     name = table.get("name", key)
     if not isinstance(name, str) or not name.strip():
         raise CalibrationError(f"expected a non-empty string, got {name!r}", path=str(path), where=f"{where}.name")
-    size = _size(table["size"], path, f"{where}.size")
-    K = _intrinsics(_numbers(table["matrix"], ((3, 3),), path, f"{where}.matrix", "3x3 numbers"), path,
-                    f"{where}.matrix")
-    dist = _numbers(table["distortions"], DIST_SHAPES, path, f"{where}.distortions", DIST_WHAT).ravel()
-    rot = _numbers(table["rotation"], ((3,), (3, 3)), path, f"{where}.rotation",
-                   "a Rodrigues 3-vector or 3x3 numbers")
-    R = _rotation(rot, path, f"{where}.rotation")
-    t = _numbers(table["translation"], ((3,),), path, f"{where}.translation", "3 numbers (metres)")
+    size, K, dist, R, t = table_geometry(table, path, where)
     return Camera(name=name, size=size, K=K, dist=dist, R=R, t=t, meta={"source": str(path), "table": key})
 
 

@@ -8,8 +8,7 @@ from pathlib import Path
 
 from ..cameras import Camera
 from ..errors import CalibrationError
-from ..fileio import read_text
-from .calibration import DIST_SHAPES, DIST_WHAT, _checked_rig, _intrinsics, _numbers, _rotation, _size
+from .calibration import read_camera_tables, refuse_fisheye, table_geometry
 
 CAMERA_TABLE = re.compile(r"cam_(\d+)")
 """The tables of config.toml that are cameras: ``[cam_0]``, ``[cam_1]``, ... (every other table is not)."""
@@ -46,23 +45,10 @@ def read_calibration_caliscope(path: str | Path) -> list[Camera]:
         Naming the file and the table/key at fault (e.g. a camera not yet posed by caliscope's extrinsic
         calibration: no ``rotation``/``translation``).
     """
-    import tomllib
-
-    p = Path(path)
-    text = read_text(p, error=CalibrationError)
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise CalibrationError(f"not valid TOML: {e}", path=str(p)) from None
-    cams = []
-    for key, table in doc.items():
-        if not (isinstance(table, dict) and CAMERA_TABLE.fullmatch(key)) or table.get("ignore") is True:
-            continue
-        cams.append(_camera(key, table, p))
-    if not cams:
-        raise CalibrationError("no camera tables ([cam_0], [cam_1], ... with size, matrix, distortions, rotation, "
-                               "translation): calibrate the cameras in caliscope first", path=str(p))
-    return _checked_rig(cams, p)
+    return read_camera_tables(
+        path, lambda key, table: bool(CAMERA_TABLE.fullmatch(key)) and table.get("ignore") is not True, _camera,
+        "no camera tables ([cam_0], [cam_1], ... with size, matrix, distortions, rotation, translation): calibrate "
+        "the cameras in caliscope first")
 
 
 def _camera(key: str, table: dict, path: Path) -> Camera:
@@ -75,17 +61,9 @@ def _camera(key: str, table: dict, path: Path) -> Camera:
         if k not in table:
             raise CalibrationError(f"missing key '{k}': the camera is not posed yet (run caliscope's extrinsic "
                                    "calibration, or set ignore = true)", path=str(path), where=where)
-    if table.get("fisheye", False) is not False:
-        raise CalibrationError("fisheye cameras are not supported (fisheye = true): calibrate with the standard "
-                               "camera model", path=str(path), where=f"{where}.fisheye")
-    size = _size(table["size"], path, f"{where}.size")
-    K = _intrinsics(_numbers(table["matrix"], ((3, 3),), path, f"{where}.matrix", "3x3 numbers"), path,
-                    f"{where}.matrix")
-    dist = _numbers(table["distortions"], DIST_SHAPES, path, f"{where}.distortions", DIST_WHAT).ravel()
-    rot = _numbers(table["rotation"], ((3,), (3, 1), (3, 3)), path, f"{where}.rotation",
-                   "a 3x3 rotation matrix or a Rodrigues 3-vector")
-    R = _rotation(rot, path, f"{where}.rotation")
-    t = _numbers(table["translation"], ((3,), (3, 1)), path, f"{where}.translation", "3 numbers (metres)").ravel()
+    refuse_fisheye(table, path, where, "calibrate with the standard camera model")
+    size, K, dist, R, t = table_geometry(table, path, where, rotation_shapes=((3,), (3, 1), (3, 3)),
+                                         translation_shapes=((3,), (3, 1)))
     turns = table.get("rotation_count", 0)
     meta = {"source": str(path), "table": key, "format": "caliscope",
             "rotation_count": turns if isinstance(turns, int) and not isinstance(turns, bool) else 0}
