@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.errors import InputError
-from ..core.solve.kinematics import BEND_SIGN, forward_kinematics
+from ..core.solver.kinematics import BEND_SIGN, forward_kinematics
 from ..core.names import EFFECTORS, LIMBS
 from . import rigmath as rm
 from .bonemap import CHAINS

@@ -60,8 +60,8 @@ def capture_from_settings(settings) -> dict:
 
 def make_solve_options(options: dict | None):
     """SolveOptions from plain values (``limits`` a JointLimits, a degrees dict or None = the paper's)."""
-    from ..core.solve.kinematics import JointLimits
-    from ..core.solve.pipeline import SolveOptions
+    from ..core.solver.kinematics import JointLimits
+    from ..core.solver.pipeline import SolveOptions
 
     kw = dict(options or {})
     lim = kw.pop("limits", None)
@@ -204,7 +204,7 @@ def dropped_mask(removed, n_frames: int):
     ``diagnostics["removed"]`` reason codes; samples that were never seen (MISSING) are not drops."""
     import numpy as np
 
-    from ..core.solve.outliers import KEPT, MISSING
+    from ..core.solver.outliers import KEPT, MISSING
 
     r = np.asarray(removed if removed is not None else np.zeros((n_frames, 5)))
     r = r.reshape(n_frames, -1) if r.size else np.zeros((n_frames, 5))
@@ -216,7 +216,7 @@ def clamped_mask(flags, n_frames: int):
     in ``diagnostics["clamped"]`` (a resolved ambiguity is not a clamp)."""
     import numpy as np
 
-    from ..core.solve.ik import LIMIT_CLAMPED, REACH_CLAMPED
+    from ..core.solver.ik import LIMIT_CLAMPED, REACH_CLAMPED
 
     f = np.asarray(flags if flags is not None else np.zeros((n_frames, 4)))
     f = f.reshape(n_frames, -1).astype(np.int64) if f.size else np.zeros((n_frames, 4), np.int64)
@@ -414,7 +414,7 @@ class RetargetJob:
         self.fraction = max(self.fraction, min(1.0, max(0.0, float(fraction))))
 
     def _solve(self, report) -> None:
-        from ..core.solve import pipeline
+        from ..core.solver import pipeline
 
         def prog(f):
             self._check_cancel()
@@ -507,7 +507,7 @@ def import_capture(scene, capture: dict, *, fps: float | None = None, armature_o
 
     Returns importer.ImportResult.
     """
-    from ..core.solve.pipeline import solve
+    from ..core.solver.pipeline import solve
     from .importer import build_capture
     from .transaction import all_or_nothing
 

@@ -91,7 +91,7 @@ def bench_rendered_video(size, side_m: float, label: str) -> None:
     true2d = np.stack([c.project(truth.points) for c in cams])
     err = np.linalg.norm(tracks.points - true2d, axis=-1)
     rate = np.isfinite(err).mean()
-    from core.solve.triangulate import triangulate
+    from core.solver.triangulate import triangulate
 
     tri = triangulate(cams, tracks)
     e3 = np.linalg.norm(tri.points - truth.points, axis=-1) * 1000

@@ -33,7 +33,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from baselines import common_practice, plain_dlt  # noqa: E402
 
 from core.body import default_body  # noqa: E402
-from core.solve.pipeline import Capture, SolveOptions, solve  # noqa: E402
+from core.solver.pipeline import Capture, SolveOptions, solve  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "mocap" / "cmu"
 CLIPS = ("131_01", "131_03", "01_01")
@@ -96,7 +96,7 @@ import json, resource, sys, time
 sys.path.insert(0, {str(ROOT)!r})
 import numpy as np
 from core.body import default_body
-from core.solve.pipeline import Capture, SolveOptions, solve
+from core.solver.pipeline import Capture, SolveOptions, solve
 from core.sample import make_motion, project_capture, fit_rig
 t0 = time.perf_counter()
 truth = make_motion({seconds}, 60.0, seed=1)

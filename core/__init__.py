@@ -19,7 +19,7 @@ Names and errors
     ``CaptureError``, ``BodyError``; ``Cancelled`` (raise it from a progress callback to stop)
 
 Layers (docs/architecture.md; tests/test_import_graph.py checks them): names, errors, fileio < data, cameras, body,
-curve, motion < formats < solve < capture < sample < cli < this facade. Front ends: ``python -m core`` (core.cli)
+curve, motion < formats < solver < capture < sample < cli < this facade. Front ends: ``python -m core`` (core.cli)
 and the Blender add-on (addon/).
 """
 
@@ -31,8 +31,8 @@ __version__ = "0.1.0"
 _LAZY = {
     "load_capture": "formats.registry", "read_calibration": "formats.registry", "read_tracks2d": "formats.registry",
     "read_tracks3d": "formats.registry", "discover_take": "formats.registry",
-    "solve": "solve.pipeline", "SolveOptions": "solve.options", "OptionSpec": "solve.options",
-    "JointLimits": "solve.kinematics",
+    "solve": "solver.pipeline", "SolveOptions": "solver.options", "OptionSpec": "solver.options",
+    "JointLimits": "solver.kinematics",
     "Body": "body", "default_body": "body", "load_body": "body", "save_body": "body",
     "Motion": "motion", "load_motion": "motion",
     "Capture": "data", "Tracks2D": "data", "Tracks3D": "data", "Camera": "cameras",

@@ -26,7 +26,7 @@ class Motion:
         Frame numbers, consecutive from ``frame_start``.
     channels : array, shape (F, 15)
         The 15 channels (CHANNELS order) sampled per frame: metres for HeadX/Y/Z, degrees for the
-        angles (theta1 in the continuous form of core.solve.kinematics.JointLimits).
+        angles (theta1 in the continuous form of core.solver.kinematics.JointLimits).
     spline : core.curve.Spline
         The channels as a cubic B-spline over frame numbers (15 dimensions); its knots are the keyframes.
     targets : array, shape (F, 5, 3)

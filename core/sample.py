@@ -11,7 +11,7 @@ from .body import Body, default_body, standing_foot_height
 from .cameras import Camera
 from .data import Tracks2D, Tracks3D
 from .errors import CaptureError, InputError
-from .solve.kinematics import BEND_SIGN, forward_kinematics
+from .solver.kinematics import BEND_SIGN, forward_kinematics
 from .names import EFFECTORS
 
 KINDS = ("mixed", "idle", "walk", "wave", "reach", "kick")
@@ -46,7 +46,7 @@ def plateau(t: np.ndarray, t0: float, rise: float, hold: float, fall: float) -> 
 
 
 # ---------------------------------------------------------------------------------------------
-# analytic IK of one limb (the inverse of core.solve.kinematics.limb_fk)
+# analytic IK of one limb (the inverse of core.solver.kinematics.limb_fk)
 # ---------------------------------------------------------------------------------------------
 
 def _check_seed(seed) -> int:
@@ -62,7 +62,7 @@ def limb_ik(v: np.ndarray, lengths: np.ndarray, bend_sign: float, right: bool) -
     ----------
     v : array, shape (F, 3), metres; must satisfy ``|v| < sum(lengths)`` and not lie on the Y axis
     lengths : array, shape (2,)
-    bend_sign : +1 arm, -1 leg (see core.solve.kinematics)
+    bend_sign : +1 arm, -1 leg (see core.solver.kinematics)
     right : bool
         Right limbs get theta1 in the continuous range [135, 315) of JointLimits.
 
@@ -205,7 +205,7 @@ def make_motion(seconds: float, fps: float, seed: int = 0, kind: str = "mixed",
     """True effector positions of a procedural actor, in the model frame (Z up, facing -Y, floor z = 0).
 
     The actor has ``core.body.default_body(1.75)`` proportions and is driven through
-    :func:`core.solve.kinematics.forward_kinematics` by C2-smooth channel curves (sums of sines and
+    :func:`core.solver.kinematics.forward_kinematics` by C2-smooth channel curves (sums of sines and
     smootherstep / C2-bump blends). One 8 s programme pass (``kind="mixed"``): idle sway;
     from ~1 s six steps of 0.24-0.30 m (three forward, three back: the head follows the feet, the
     weight shifts onto the stance foot, the arms counter-swing; a planted foot stays exactly at

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from core.solve.align import (Alignment, align, align_cameras, apply_alignment, estimate_alignment, is_upright,
+from core.solver.align import (Alignment, align, align_cameras, apply_alignment, estimate_alignment, is_upright,
                         rotation_to_z)
 from core.cameras import Camera
 from core.errors import CaptureError, InputError

@@ -30,7 +30,7 @@ from core.motion import load_motion
 from core.names import TRACK3D_COLUMNS
 from core.data import Capture
 from core.formats import load_capture
-from core.solve.pipeline import solve
+from core.solver.pipeline import solve
 from core.sample import sample_capture, stereo_rig
 
 CAL = (ROOT / "samples" / "studio_take" / "calibration.toml").read_text()

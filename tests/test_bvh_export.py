@@ -9,7 +9,7 @@ import pytest
 from core.body import default_body
 from core.errors import InputError
 from core.formats.bvh_export import write_bvh
-from core.solve.kinematics import JointLimits, forward_kinematics
+from core.solver.kinematics import JointLimits, forward_kinematics
 
 BODY = default_body(1.8)
 LIM = JointLimits.paper().table

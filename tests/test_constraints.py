@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from core.body import default_body
-from core.solve.constraints import actor_head_height, reach_constraints, scale_factor
+from core.solver.constraints import actor_head_height, reach_constraints, scale_factor
 from core.errors import CaptureError
-from core.solve.kinematics import forward_kinematics
+from core.solver.kinematics import forward_kinematics
 
 
 def standing_take(body, n=200, rng=None):

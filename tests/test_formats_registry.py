@@ -208,8 +208,8 @@ def _cli(*args):
 def test_the_command_line_solves_mediapipe_and_deeplabcut_like_the_native_tracks(take, tmp_path, source):
     """The same observations in a foreign format give the motion the native 2-D tracks give."""
     from core.body import default_body
-    from core.solve.options import SolveOptions
-    from core.solve.pipeline import solve
+    from core.solver.options import SolveOptions
+    from core.solver.pipeline import solve
 
     d = take["dir"]
     out = tmp_path / "m.json"

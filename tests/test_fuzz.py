@@ -51,7 +51,7 @@ from core.formats.dlc import read_dlc
 from core.formats.mediapipe import read_mediapipe
 from core.formats.openpose import load_people
 from core.motion import Motion, load_motion
-from core.solve.pipeline import Capture, SolveOptions, solve
+from core.solver.pipeline import Capture, SolveOptions, solve
 from core.sample import sample_capture
 
 SCALE = max(1, int(os.environ.get("ER_FUZZ_SCALE", "1")))
@@ -458,7 +458,7 @@ def _solve_checked(build):
         capture, body, opts = build()
         return solve(capture, body, opts)
 
-    m = only_typed_errors(run, what="core.solve.pipeline.solve")
+    m = only_typed_errors(run, what="core.solver.pipeline.solve")
     if m is not None:
         _check_motion(m)
         assert m.targets.shape == m.effectors.shape

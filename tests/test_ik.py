@@ -9,9 +9,9 @@ from scipy.optimize import minimize
 
 from core.body import default_body
 from core.errors import InputError
-from core.solve.ik import (AMBIGUOUS_RESOLVED, LIMIT_CLAMPED, MISSING_TARGET, REACH_CLAMPED, into_range,
+from core.solver.ik import (AMBIGUOUS_RESOLVED, LIMIT_CLAMPED, MISSING_TARGET, REACH_CLAMPED, into_range,
                      solve_ik, solve_limb)
-from core.solve.kinematics import BEND_SIGN, JointLimits, forward_kinematics, limb_fk
+from core.solver.kinematics import BEND_SIGN, JointLimits, forward_kinematics, limb_fk
 
 BODY = default_body(1.75)
 LIM = JointLimits.paper().table

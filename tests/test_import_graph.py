@@ -16,14 +16,14 @@ CORE_LAYERS = (
     ("foundation", ("core.names", "core.errors", "core.fileio")),
     ("model", ("core.data", "core.cameras", "core.body", "core.curve", "core.motion")),
     ("formats", ("core.formats",)),
-    ("solve", ("core.solve",)),
+    ("solver", ("core.solver",)),
     ("capture", ("core.capture",)),
     ("sample", ("core.sample",)),
     ("cli", ("core.cli", "core.__main__")),
     ("facade", ("core",)),
 )
 """The layers of core/, lowest first (docs/architecture.md). A module may import its own layer and the ones below.
-A module belongs to the layer of the longest prefix naming it (``core.solve.spline`` -> solve; ``core`` itself,
+A module belongs to the layer of the longest prefix naming it (``core.solver.spline`` -> solve; ``core`` itself,
 the package's ``__init__``, is the facade on top)."""
 
 
@@ -137,7 +137,7 @@ def _describe(graph: dict, comp: list) -> str:
 def test_the_scan_sees_lazy_and_relative_imports():
     """The scanner itself, on known lines: a function-level import, a ``from . import x``, a parent package."""
     g = _graph("core")
-    assert "core.solve.targets" in g["core.solve.pipeline"]            # a top-level relative import
+    assert "core.solver.targets" in g["core.solver.pipeline"]            # a top-level relative import
     assert "core.curve" in g["core.motion"]                             # inside load_motion (lazy)
     assert "core.cli.solve" in g["core.cli"]                            # from . import capture, sample, solve
     assert "core.errors" in g["core.formats.registry"]                  # from ..errors import ...
@@ -154,10 +154,10 @@ def _upward(graph: dict) -> list[str]:
 
 
 def test_the_checks_catch_a_cycle_and_an_upward_import():
-    g = {"core.names": {"core.solve.pipeline": 3}, "core.solve.pipeline": {"core.solve.targets": 1},
-         "core.solve.targets": {"core.solve.pipeline": 9}, "core.data": {"core.names": 2}}
-    assert _cycles(g) == [["core.solve.pipeline", "core.solve.targets"]]
-    assert _upward(g) == ["core.names (foundation) imports core.solve.pipeline (solve), line 3"]
+    g = {"core.names": {"core.solver.pipeline": 3}, "core.solver.pipeline": {"core.solver.targets": 1},
+         "core.solver.targets": {"core.solver.pipeline": 9}, "core.data": {"core.names": 2}}
+    assert _cycles(g) == [["core.solver.pipeline", "core.solver.targets"]]
+    assert _upward(g) == ["core.names (foundation) imports core.solver.pipeline (solver), line 3"]
 
 
 def test_core_imports_only_downwards():
@@ -178,6 +178,15 @@ def test_core_never_imports_the_addon_and_nothing_imports_itself_absolutely():
                     bad.append(f"{name}: absolute import of {n}, line {node.lineno}")
         if name.startswith("core."):
             bad += [f"{name} imports {t}" for t, _ in _imports(name, path, set(mods)) if t.startswith("addon")]
+    assert not bad, "\n".join(bad)
+
+
+def test_every_import_names_a_module_that_exists():
+    """A relative import of a module that is not there (left behind by a move) fails here, not only when the line
+    runs (function-level imports run late)."""
+    mods = _modules("core", "addon")
+    bad = [f"{name}: imports {t}, line {line}" for name, path in mods.items()
+           for t, line in _imports(name, path, set(mods)) if t not in mods]
     assert not bad, "\n".join(bad)
 
 

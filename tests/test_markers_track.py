@@ -135,7 +135,7 @@ def test_tracking_finds_every_marker_at_subpixel_accuracy(capture, tracked):
 
 
 def test_known_cameras_triangulate_the_markers_to_a_few_mm(capture, tracked):
-    from core.solve.triangulate import triangulate
+    from core.solver.triangulate import triangulate
 
     tracks, _ = tracked
     tri = triangulate(capture["cams"], tracks)
@@ -144,7 +144,7 @@ def test_known_cameras_triangulate_the_markers_to_a_few_mm(capture, tracked):
 
 
 def test_calibrate_track_triangulate_end_to_end(capture, tracked):
-    from core.solve.triangulate import triangulate
+    from core.solver.triangulate import triangulate
 
     tracks, _ = tracked
     res = calibrate(capture["board_images"], capture["board"], origin="camera", fix_k3=True)
@@ -158,7 +158,7 @@ def test_calibrate_track_triangulate_end_to_end(capture, tracked):
 
 def test_full_pipeline_on_tracked_markers(capture, tracked):
     from core.body import default_body
-    from core.solve.pipeline import Capture, SolveOptions, solve
+    from core.solver.pipeline import Capture, SolveOptions, solve
 
     tracks, _ = tracked
     motion = solve(Capture(cameras=capture["cams"], tracks2d=tracks, fps=FPS), default_body(1.75),

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The one home of the solve options (core.solve.options): specs, checks at the range ends, plain-value round trips,
+"""The one home of the solve options (core.solver.options): specs, checks at the range ends, plain-value round trips,
 the command line generated from them, errors worded per front end, and every command line the README shows."""
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from support import ROOT
 from core.cli import build_parser, main
 from core.cli.common import flag, message
 from core.errors import InputError, option_ref
-from core.solve.kinematics import JointLimits
-from core.solve.options import KINDS, SolveOptions, default
+from core.solver.kinematics import JointLimits
+from core.solver.options import KINDS, SolveOptions, default
 
 PRODUCT_DEFAULTS = {"fps": None, "error_bound": 0.005, "filter_strength": 0.5, "ik_every_frame": False,
                     "reach_tolerance": 0.15, "max_reprojection_px": 15.0, "align": "auto", "up": None,
@@ -68,7 +68,7 @@ def test_choices_bools_vectors_and_limits_are_checked():
         SolveOptions(up=(0.0, 0.0, 0.0)).check()
     with pytest.raises(InputError, match="option up must be three"):
         SolveOptions(up=(0.0, 1.0)).check()
-    with pytest.raises(InputError, match="option limits must be a core.solve.kinematics.JointLimits"):
+    with pytest.raises(InputError, match="option limits must be a core.solver.kinematics.JointLimits"):
         SolveOptions(limits={"LeftArm": 1}).check()
     with pytest.raises(InputError, match="option error_bound must be set"):
         SolveOptions(error_bound=None).check()

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.solve import outliers as O
+from core.solver import outliers as O
 from core.errors import InputError
-from core.solve.outliers import KEPT, MISSING, REPROJECTION, SPEED, SPIKE, remove_large_errors, removal_summary
+from core.solver.outliers import KEPT, MISSING, REPROJECTION, SPEED, SPIKE, remove_large_errors, removal_summary
 
 REST = np.array([[0, 0, 1.6], [0.3, 0, 1.0], [-0.3, 0, 1.0], [0.1, 0, 0.08], [-0.1, 0, 0.08]])
 

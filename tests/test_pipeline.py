@@ -16,13 +16,13 @@ from core.body import default_body
 from core.cameras import Camera
 from core.data import Tracks2D
 from core.errors import CaptureError, InputError
-from core.solve.kinematics import JointLimits, forward_kinematics
+from core.solver.kinematics import JointLimits, forward_kinematics
 from core.motion import load_motion
 from core.names import CHANNELS, EFFECTORS
 from core.data import Capture
 from core.formats import load_capture
-from core.solve.options import SolveOptions
-from core.solve.pipeline import solve
+from core.solver.options import SolveOptions
+from core.solver.pipeline import solve
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from baselines import plain_dlt  # noqa: E402
@@ -232,7 +232,7 @@ def test_cli_body(tmp_path):
 
 def test_parallel_target_fits_equal_serial(monkeypatch):
     """Long takes fit the five effectors two at a time: the result is the serial one."""
-    import core.solve.targets as pl
+    import core.solver.targets as pl
     from core.sample import fit_rig, make_motion, project_capture
 
     truth = make_motion(6.0, 60.0, seed=4)

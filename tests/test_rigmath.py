@@ -9,7 +9,7 @@ from scipy.interpolate import CubicHermiteSpline
 from scipy.spatial.transform import Rotation
 
 from addon import rigmath as rm
-from core.solve.kinematics import BEND_SIGN, JointLimits, limb_fk, plane_direction
+from core.solver.kinematics import BEND_SIGN, JointLimits, limb_fk, plane_direction
 
 
 def random_rotations(rng, n):

@@ -10,7 +10,7 @@ from support import ROOT, shared_data
 from core.body import default_body, standing_foot_height
 from core.cameras import check_rig
 from core.errors import InputError
-from core.solve.kinematics import BEND_SIGN, JointLimits, forward_kinematics
+from core.solver.kinematics import BEND_SIGN, JointLimits, forward_kinematics
 from core.names import EFFECTORS
 from core.sample import (KINDS, bump, mocap_stereo_capture, limb_ik, make_motion, project_capture, sample_capture,
                          smootherstep, stereo_rig, write_sample)

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""core.solve.spline and core.curve against independent references (design matrix + lstsq, naive loops) and
+"""core.solver.spline and core.curve against independent references (design matrix + lstsq, naive loops) and
 invariants; the shipped adaptive-knot fit is tested in test_targets.py."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import pytest
 from scipy.interpolate import BSpline
 
 from core import curve
-from core.solve import spline as S
+from core.solver import spline as S
 from core.errors import CaptureError, InputError
 
 FPS = 60.0

@@ -10,7 +10,7 @@ from core.data import Tracks2D
 from core.errors import CaptureError, InputError
 from core.sample import fit_rig, make_motion, project_capture
 from core.capture.sync import apply_offsets, estimate_offsets
-from core.solve.triangulate import triangulate
+from core.solver.triangulate import triangulate
 
 
 @pytest.fixture(scope="module")

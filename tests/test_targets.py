@@ -1,16 +1,16 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""core.solve.targets (the shipped adaptive-knot fit of the targets) against naive loops, closed forms and the
-documented knot criterion; and the channel stage's helpers (core.solve.channels)."""
+"""core.solver.targets (the shipped adaptive-knot fit of the targets) against naive loops, closed forms and the
+documented knot criterion; and the channel stage's helpers (core.solver.channels)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from core.solve import spline as S
-from core.solve.channels import clip_to_limits, ik_sample_times
-from core.solve.kinematics import JointLimits
-from core.solve.targets import fit_targets, span_rms
+from core.solver import spline as S
+from core.solver.channels import clip_to_limits, ik_sample_times
+from core.solver.kinematics import JointLimits
+from core.solver.targets import fit_targets, span_rms
 
 FPS = 60.0
 

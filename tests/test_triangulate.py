@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from support import shared_data
-from core.solve import triangulate as tri
-from core.solve.options import default
+from core.solver import triangulate as tri
+from core.solver.options import default
 from core.cameras import Camera
 from core.data import Tracks2D
 from core.errors import CaptureError, InputError
-from core.solve.triangulate import Triangulation, triangulate, triangulate_points
+from core.solver.triangulate import Triangulation, triangulate, triangulate_points
 
 
 def look_at(name, centre, target=(0.0, 0.0, 1.0), f=1000.0, size=(1280, 720), dist=None):
@@ -366,8 +366,8 @@ def test_real_capture_effectors_triangulate(pose2sim):
 
 
 def test_real_capture_world_is_kept_and_few_samples_are_large_errors(pose2sim):
-    from core.solve.align import align, apply_alignment, is_upright
-    from core.solve.outliers import remove_large_errors
+    from core.solver.align import align, apply_alignment, is_upright
+    from core.solver.outliers import remove_large_errors
 
     cams, uv, conf = pose2sim
     idx = [18, 9, 10, 15, 16]

@@ -628,7 +628,7 @@ def metric_check(board: Board, views: list, cameras: list) -> dict:
     dict with ``square_mm``, ``n_pairs``, ``mean_mm``, ``rms_error_mm``, ``max_error_mm`` (None values
     when no frame is seen by two cameras).
     """
-    from ..solve.triangulate import triangulate_points
+    from ..solver.triangulate import triangulate_points
 
     keys = sorted({k for v in views for k in v.keys})
     nb = board.neighbours()

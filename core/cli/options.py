@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Command-line arguments generated from the solve options (core.solve.options.SolveOptions.specs()): one flag
+"""Command-line arguments generated from the solve options (core.solver.options.SolveOptions.specs()): one flag
 per option, ``--name-with-dashes``, its help with unit, default and range."""
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ def add_option_arguments(group, specs=None) -> None:
     Every argument defaults to None (= not set, SolveOptions' default applies): float -> ``--name X``, bool ->
     ``--name`` (a switch), choice -> ``--name {ids}``, vector3 -> ``--name X Y Z``, limits -> ``--name FILE.json``
     (``{limb: [[lo, hi] x 3]}`` degrees)."""
-    from ..solve.options import SolveOptions
+    from ..solver.options import SolveOptions
 
     for name, spec in (specs or SolveOptions.specs()).items():
         kw: dict = {"dest": name, "default": None, "help": _help(spec)}
@@ -52,7 +52,7 @@ def option_values(args: argparse.Namespace, specs=None) -> dict:
     """``{name: value}`` of the solve options given on the command line (the ones not given are left out)."""
     from ..fileio import load_json
     from ..errors import InputError
-    from ..solve.options import SolveOptions
+    from ..solver.options import SolveOptions
 
     out = {}
     for name, spec in (specs or SolveOptions.specs()).items():

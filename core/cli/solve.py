@@ -25,7 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--bodyparts", metavar="MAP",
                      help="DeepLabCut: the body part(s) of each effector, a JSON file {effector: part or [parts]} or "
                           "'Head=nose,LeftHand=left_wrist' (default: common DLC / COCO names, docs/formats.md)")
-    opt = p.add_argument_group("solve options (core.solve.options.SolveOptions)")
+    opt = p.add_argument_group("solve options (core.solver.options.SolveOptions)")
     add_option_arguments(opt)
     opt.add_argument("--no-scale", action="store_true", help="the same as --scale-mode none")
     who = p.add_mutually_exclusive_group()
@@ -52,7 +52,7 @@ def _body(args):
 
 def solve_options(args):
     """The SolveOptions of the command line (the options not given keep their defaults)."""
-    from ..solve.options import SolveOptions
+    from ..solver.options import SolveOptions
     from .options import option_values
 
     values = option_values(args)
@@ -65,7 +65,7 @@ def solve_options(args):
 
 def run_solve(args) -> int:
     from ..formats.registry import load_capture
-    from ..solve.pipeline import solve
+    from ..solver.pipeline import solve
     from .common import progress_printer
 
     if args.tracks3d is None and (args.calibration is None or args.tracks2d is None):

@@ -18,7 +18,7 @@ RightLeg        Zrotation Xrotation Yrotation (t1 - 270, -t2, 0)        (0, t3, 
 ==============  ============================  ========================  =====================
 
 Rotations are intrinsic in the order the channels are listed (BVH's rule: the local rotation is
-R = R_first R_second R_third), which reproduces core.solve.kinematics.forward_kinematics exactly.
+R = R_first R_second R_third), which reproduces core.solver.kinematics.forward_kinematics exactly.
 """
 
 from __future__ import annotations

@@ -77,7 +77,7 @@ def fake_stages(monkeypatch, motion=None, fail_in_retarget: bool = False):
     import bpy
 
     calls = {"solve": [], "retarget": []}
-    pipeline = ext_module("core.solve.pipeline")
+    pipeline = ext_module("core.solver.pipeline")
 
     def solve(capture, body, options=None, progress=None):
         calls["solve"].append((capture, body, options))

@@ -27,7 +27,7 @@ def _write_take(d, seconds=4.0, seed=0):
 
 def _capture(seconds, seed=0):
     sample = ext_module("core.sample")
-    pipeline = ext_module("core.solve.pipeline")
+    pipeline = ext_module("core.solver.pipeline")
     cams, tracks, _, _ = sample.sample_capture(seconds, 60.0, seed)
     return pipeline.Capture(cameras=cams, tracks2d=tracks, fps=60.0)
 
@@ -37,7 +37,7 @@ def _capture(seconds, seed=0):
 def test_solve_progress_is_monotonic_and_dense(ext, monkeypatch):
     """Fractions never decrease, end at 1, come inside triangulation (chunks) and the target fit (every
     effector fit), and no two consecutive reports are further apart than the longest unsplit stage."""
-    pipeline = ext_module("core.solve.pipeline")
+    pipeline = ext_module("core.solver.pipeline")
     body = ext_module("core.body").default_body(1.75)
     monkeypatch.setattr(pipeline, "TRIANGULATE_CHUNK_FRAMES", 300)  # 40 s = 2400 frames -> 8 chunks
     seen = []
@@ -54,8 +54,8 @@ def test_solve_progress_is_monotonic_and_dense(ext, monkeypatch):
 
 
 def test_chunked_triangulation_equals_one_call(ext):
-    pipeline = ext_module("core.solve.pipeline")
-    triangulate = ext_module("core.solve.triangulate").triangulate
+    pipeline = ext_module("core.solver.pipeline")
+    triangulate = ext_module("core.solver.triangulate").triangulate
     cap = _capture(12.0, seed=3)
     whole = triangulate(cap.cameras, cap.tracks2d, max_error_px=15.0)
     seen = []
@@ -71,7 +71,7 @@ def test_chunked_triangulation_equals_one_call(ext):
 @pytest.mark.parametrize("stop_at", [0.05, 0.5, 0.9])
 def test_cancelled_from_the_callback_stops_the_solve(ext, stop_at):
     """The callback raising Cancelled ends solve at once (no report after it), in any stage."""
-    pipeline = ext_module("core.solve.pipeline")
+    pipeline = ext_module("core.solver.pipeline")
     Cancelled = ext_module("core.errors").Cancelled
     body = ext_module("core.body").default_body(1.75)
     seen = []
@@ -103,7 +103,7 @@ def _rig_with_user_action():
 def _gate_solve(monkeypatch, at=0.3):
     """Wrap core.pipeline.solve: at the first report >= ``at`` the solver thread waits until the job is
     cancelled, then goes on reporting (which must raise Cancelled). Returns the record."""
-    pipeline = ext_module("core.solve.pipeline")
+    pipeline = ext_module("core.solver.pipeline")
     real = pipeline.solve
     rec = {"reached": threading.Event(), "job": None, "raised": None, "after": []}
 

@@ -32,7 +32,7 @@ def make_rigs():
 @pytest.fixture
 def mods(ext):
     return (blender_env.ext_module("addon.measure"), blender_env.ext_module("addon.bonemap"),
-            blender_env.ext_module("core.body"), blender_env.ext_module("core.solve.kinematics"))
+            blender_env.ext_module("core.body"), blender_env.ext_module("core.solver.kinematics"))
 
 
 def open_rig(bpy, name):

@@ -31,7 +31,7 @@ def rot_x(deg):
 
 
 def plane_dir(t1, phi):
-    from core.solve.kinematics import plane_direction
+    from core.solver.kinematics import plane_direction
 
     return plane_direction(np.float64(t1), np.float64(phi))
 
@@ -137,7 +137,7 @@ def moved(yaw, offset):
 # -- motion ------------------------------------------------------------------------------------------
 
 def random_motion(rng, body, seconds=3.0, knot_step=8, frame_start=1):
-    from core.solve.kinematics import JointLimits, forward_kinematics
+    from core.solver.kinematics import JointLimits, forward_kinematics
     from core.motion import Motion
     from core.curve import Spline
 
@@ -183,7 +183,7 @@ def evaluated_effectors(bpy, obj, frames):
 
 
 def expected_effectors(meas, motion):
-    from core.solve.kinematics import forward_kinematics
+    from core.solver.kinematics import forward_kinematics
 
     fk = forward_kinematics(motion.spline(motion.frames), meas.body)
     return meas.model_to_world_points(fk["effectors"])
@@ -299,7 +299,7 @@ def test_keys_are_the_mapped_values_and_the_poses_at_keys(ext):
         assert min(np.abs(q - q_ref).max(), np.abs(q + q_ref).max()) < 2e-6
     # joints at the key frames: FK to float32 precision (no interpolation error at keys)
     got = evaluated_effectors(bpy, obj, keys)
-    from core.solve.kinematics import forward_kinematics
+    from core.solver.kinematics import forward_kinematics
 
     want = meas.model_to_world_points(forward_kinematics(motion.spline(keys), meas.body)["effectors"])
     assert np.abs(got - want).max() < 2e-5

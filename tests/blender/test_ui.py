@@ -89,8 +89,8 @@ def test_every_property_is_described(ext):
 def test_defaults_are_the_papers_and_the_pipelines(ext):
     import bpy
 
-    kin = ext_module("core.solve.kinematics")
-    pipeline = ext_module("core.solve.pipeline")
+    kin = ext_module("core.solver.kinematics")
+    pipeline = ext_module("core.solver.pipeline")
     wf = ext_module("addon.workflow")
     s = bpy.context.scene.effector_retarget
     lim = ext_module("addon.properties").limits_degrees(s.limits)

@@ -102,12 +102,12 @@ def fit_targets(frames: np.ndarray, points: np.ndarray, fps: float, error_bound:
                 progress=None):
     """Robust weighted cubic B-spline of the five effectors on one shared set of adaptive keyframes.
 
-    * Weights: the paper's 1 / (w_j + 1) per effector sample (core.solve.spline.paper_weights), raised to the
-      filter-strength exponent (core.solve.spline.strength_weights).
+    * Weights: the paper's 1 / (w_j + 1) per effector sample (core.solver.spline.paper_weights), raised to the
+      filter-strength exponent (core.solver.spline.strength_weights).
     * Keyframes: start from uniform knots ``max_spacing_s`` apart; each round fits every effector
-      (core.solve.spline.fit_lsq) and bisects, all at once, every span where some effector's weighted RMS residual
+      (core.solver.spline.fit_lsq) and bisects, all at once, every span where some effector's weighted RMS residual
       exceeds ``sqrt(error_bound^2 + |sigma|^2 (1 + 2 sqrt(2 / n)))`` (sigma: that effector's noise level per
-      axis, core.solve.spline.estimate_noise; n: the samples in the span; the bound is on the residual norm over
+      axis, core.solver.spline.estimate_noise; n: the samples in the span; the bound is on the residual norm over
       x, y, z; the sqrt(2 / n) term is twice the scatter of a noise-only residual), unless a half would be
       shorter than ``min_spacing_s`` (0.05 s, at least 2 frames): closer keys would follow the noise. One knot set for all effectors: a keyframe is a whole pose.
     * Single-view observations (``rays``, see :func:`single_view_rays`): where no triangulated point exists but

@@ -42,7 +42,7 @@ class OptionSpec:
     ----------
     kind : str, one of KINDS
         "float" (a number), "bool", "choice" (one of ``choices``), "vector3" (three numbers), "limits"
-        (core.solve.kinematics.JointLimits; plain form: ``{limb: [[lo, hi] x 3]}`` degrees).
+        (core.solver.kinematics.JointLimits; plain form: ``{limb: [[lo, hi] x 3]}`` degrees).
     label : str
         A short title ("Error Bound").
     help : str
@@ -128,7 +128,7 @@ class OptionSpec:
 
     def _check_limits(self, value) -> None:
         if not isinstance(value, JointLimits):
-            raise self._bad("must be a core.solve.kinematics.JointLimits", type(value).__name__)
+            raise self._bad("must be a core.solver.kinematics.JointLimits", type(value).__name__)
 
 
 def _option(kind: str, label: str, help: str, default=None, *, factory=None, **spec) -> Any:

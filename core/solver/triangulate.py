@@ -30,7 +30,7 @@ class Triangulation:
     points : array, shape (F, 5, 3), metres, calibration world; NaN where fewer than two views agree
     error : array, shape (F, 5), pixels
         RMS reprojection error over the views used; NaN where ``points`` is NaN. A point left with two
-        views whose error is still above ``max_error_px`` is kept: stage 3 (core.solve.outliers) removes it.
+        views whose error is still above ``max_error_px`` is kept: stage 3 (core.solver.outliers) removes it.
     view_error : array, shape (C, F, 5), pixels
         Reprojection error of ``points`` in every camera that saw the effector, used or not (NaN where
         not seen or where ``points`` is NaN).

@@ -22,7 +22,7 @@ SPEED = 4
 """Reason code: reaching it and leaving it both need a speed above the physical limit."""
 
 REACH_CODE = 5
-"""Reason code reserved for stage 5 (core.solve.constraints): farther from its shoulder/hip than the limb reaches.
+"""Reason code reserved for stage 5 (core.solver.constraints): farther from its shoulder/hip than the limb reaches.
 This module never sets it; the pipeline does, so that one (F, 5) array tells why each sample went."""
 
 REASONS = {KEPT: "kept", MISSING: "missing", REPROJECTION: "reprojection error", SPIKE: "spike", SPEED: "speed",

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Inverse kinematics of the paper's 15-DOF model: closed form when reachable, closest pose otherwise.
 
-Conventions are those of core/solve/kinematics.py (docs/model.md). Per limb, a target p relative to the
+Conventions are those of core/solver/kinematics.py (docs/model.md). Per limb, a target p relative to the
 limb root is solved in closed form: theta3 from the cosine law on r = |p|, the plane angle theta1 =
 atan2(p_z, p_x) or theta1 + 180 (the two planes containing p and the forward axis; in the second
 one the in-plane angle is mirrored), theta2 from the in-plane angle. A pose is "exact" when the

@@ -55,7 +55,7 @@ class SolveState:
     """What the stages hand on to each other during one solve (arrays have the frame axis first).
 
     Filled in stage order: ``frames`` (F,), ``raw`` (F, 5, 3) calibration world, ``error`` (F, 5) px, ``tri``
-    (core.solve.triangulate.Triangulation or None), ``cameras``; ``alignment``, ``points`` (F, 5, 3) model
+    (core.solver.triangulate.Triangulation or None), ``cameras``; ``alignment``, ``points`` (F, 5, 3) model
     frame; ``reasons`` (F, 5) removal codes, ``clean``; ``scale``, ``character`` (character scale); ``fit``
     (after the reach constraints); ``splines``, ``knots``, ``targets`` (F, 5, 3); ``ik_times``, ``ik_rate``,
     ``ik_channels``; ``channel_spline``, ``channels`` (F, 15); ``motion``.
@@ -303,7 +303,7 @@ def _range(progress, lo: float, hi: float):
 
 def triangulate_chunked(cameras, tracks2d: Tracks2D, max_error_px: float, progress=None,
                         chunk_frames: int | None = None):
-    """core.solve.triangulate.triangulate over ``chunk_frames`` frames at a time (default TRIANGULATE_CHUNK_FRAMES),
+    """core.solver.triangulate.triangulate over ``chunk_frames`` frames at a time (default TRIANGULATE_CHUNK_FRAMES),
     calling ``progress(fraction done)`` after each chunk; the result equals one call on the whole take."""
     report = progress or (lambda f: None)
     n = int(chunk_frames or TRIANGULATE_CHUNK_FRAMES)
