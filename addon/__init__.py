@@ -3,7 +3,7 @@
 
 # Registered in this order, unregistered in reverse: PropertyGroups before the operators and panels
 # that use them, the CLI last. Each module has register()/unregister().
-_MODULES = ("properties", "operators", "panels", "capture_ops", "cli")
+_MODULES = ("retarget.props", "retarget.ops", "retarget.panels", "capture_setup.work", "cli")
 
 
 def register():

@@ -214,8 +214,8 @@ def _say(args, msg: str) -> None:
 
 
 def run_retarget(args) -> int:
-    from .report import render_contact_sheet, write_json
-    from .workflow import domain_errors, retarget_take
+    from .retarget.report import render_contact_sheet, write_json
+    from .retarget.take import domain_errors, retarget_take
 
     t_all = time.perf_counter()
     takes = _takes(args)
@@ -224,7 +224,7 @@ def run_retarget(args) -> int:
         return run_parallel(args, takes, opts, t_all)
     mapping = None
     if args.mapping:
-        from .bonemap import load_mapping
+        from .retarget.bonemap import load_mapping
 
         mapping = load_mapping(args.mapping)
     out_dir = Path(args.out_dir)
@@ -370,7 +370,7 @@ def run_parallel(args, takes: list, opts: dict, t_all: float) -> int:
     crash) is reported and the others go on."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from .report import write_json
+    from .retarget.report import write_json
 
     if args.jobs < 0:
         from ..core.errors import InputError
@@ -432,7 +432,7 @@ def run_merge(args) -> int:
     """Merge OUT_DIR/*/report.json (one per take) into one report; exit code 1 when a take failed or a take
     folder has no report."""
     from ..core.errors import InputError
-    from .report import write_json
+    from .retarget.report import write_json
 
     root = Path(args.from_dir)
     if not root.is_dir():
@@ -457,8 +457,8 @@ def run_merge(args) -> int:
 
 
 def run_detect(args) -> int:
-    from . import bonemap
-    from .workflow import detect
+    from .retarget import bonemap
+    from .retarget.take import detect
 
     rigs = args.rig or [None]
     if args.out and len(rigs) > 1:
@@ -482,7 +482,7 @@ def main(argv: list[str] | None = None, child_command: list | None = None) -> in
 
     ``child_command``: the command prefix that starts this same entry point (for ``--jobs``; see child_command).
     """
-    from .workflow import domain_errors
+    from .retarget.take import domain_errors
 
     if child_command is not None:
         set_child_command(child_command)

@@ -80,7 +80,7 @@ def load_extension():
 
 
 def ext(name: str):
-    """A submodule of the loaded extension, e.g. ``ext("addon.workflow")``, ``ext("core.sample")``."""
+    """A submodule of the loaded extension, e.g. ``ext("addon.retarget.take")``, ``ext("core.sample")``."""
     return importlib.import_module(f"{load_extension().__name__}.{name}")
 
 
@@ -150,8 +150,8 @@ def effector_mapping(arm, mapping: dict) -> dict:
     """Bones whose evaluated positions are the effectors: the deform bones on Rigify's generated rig (the
     character's skin follows them in FK and in IK mode), else the retarget mapping itself."""
     if "DEF-spine.006" in arm.data.bones:
-        parents, _ = ext("addon.workflow").rig_bones(arm)
-        return dict(ext("addon.bonemap").preset_mapping("rigify_def", parents).mapping)
+        parents, _ = ext("addon.retarget.take").rig_bones(arm)
+        return dict(ext("addon.retarget.bonemap").preset_mapping("rigify_def", parents).mapping)
     return dict(mapping)
 
 
@@ -159,7 +159,7 @@ def rig_effectors(arm, mapping: dict, frames) -> np.ndarray:
     """The rig's five effectors evaluated by the depsgraph at every frame, world space, (F, 5, 3) metres.
 
     Head = midpoint of the head bone's head and its top (HeadEnd's head when mapped, else the head bone's tail),
-    hands and feet = the heads of the hand and foot bones (addon.measure's definitions, on the posed rig)."""
+    hands and feet = the heads of the hand and foot bones (addon.retarget.measure's definitions, on the posed rig)."""
     import bpy
 
     scene = bpy.context.scene
@@ -242,13 +242,13 @@ class Result:
 
 def run_ours(rig: str, take: Take, *, evaluate: bool = True) -> tuple[Result, Reference]:
     """Effector Retarget's workflow on a freshly opened rig; returns the result and the take's reference frame."""
-    workflow = ext("addon.workflow")
+    workflow = ext("addon.retarget.take")
     arm = open_rig(rig)
     t0 = time.perf_counter()
     res = workflow.retarget_take(arm, take.capture, None, action_name="EffectorRetarget", report=lambda m: None)
     seconds = time.perf_counter() - t0
     motion = res.motion
-    meas = ext("addon.measure").measure_rig(arm, res.mapping, compute_rest_channels=False)
+    meas = ext("addon.retarget.measure").measure_rig(arm, res.mapping, compute_rest_channels=False)
     ref = Reference(np.asarray(motion.info["alignment"]["world_from_capture"], dtype=np.float64),
                     float(motion.info["scale"]["factor"]), np.asarray(meas.model_to_world), np.asarray(meas.origin))
     frames = np.asarray(motion.frames)
@@ -333,7 +333,7 @@ def make_empties(frames, points_world: np.ndarray, name: str = "Baseline capture
 
     col = bpy.data.collections.new(name)
     bpy.context.scene.collection.children.link(col)
-    fc = ext("addon.fcurves")
+    fc = ext("addon.common.fcurves")
     empties = {}
     for j, e in enumerate(ext("core.names").EFFECTORS):
         ob = _empty(f"BL.{e}", col)
@@ -434,7 +434,7 @@ def run_baseline(rig: str, take: Take, ref: Reference, mapping: dict, *, filtere
     frames = np.asarray(cap.tracks2d.frames)
     pts = to_character(ref, raw)
     lap("triangulate")
-    meas = ext("addon.measure").measure_rig(arm, mapping, compute_rest_channels=False)
+    meas = ext("addon.retarget.measure").measure_rig(arm, mapping, compute_rest_channels=False)
     empties = make_empties(frames, pts)
     lap("empties")
     bones, how = constrain_rig(arm, mapping, meas, empties)
@@ -537,8 +537,8 @@ def hour_child(take_dir: str, rig: str, method: str = "ours") -> dict:
     take = Take({"calibration": Path(take_dir) / "calibration.toml", "tracks2d": Path(take_dir) / "tracks2d.csv"},
                 None, FPS, 0.0)
     if method == "baseline":
-        mapping = ext("addon.workflow").detect(arm).mapping
-        meas = ext("addon.measure").measure_rig(arm, mapping, compute_rest_channels=False)
+        mapping = ext("addon.retarget.take").detect(arm).mapping
+        meas = ext("addon.retarget.measure").measure_rig(arm, mapping, compute_rest_channels=False)
         ref = Reference(np.eye(4), 1.0, np.asarray(meas.model_to_world), np.asarray(meas.origin))
         res = run_baseline(rig, take, ref, mapping, evaluate=False, reopen=False)
         return {"rig": rig, "method": res.method, "frames": int(len(res.frames)), "keys": res.keys,
@@ -552,7 +552,7 @@ def hour_child(take_dir: str, rig: str, method: str = "ours") -> dict:
                 marks[name] = peak_rss_mb()
 
     t0 = time.perf_counter()
-    res = ext("addon.workflow").retarget_take(arm, take.capture, None, action_name="Hour", progress=progress,
+    res = ext("addon.retarget.take").retarget_take(arm, take.capture, None, action_name="Hour", progress=progress,
                                               report=lambda m: None)
     secs = time.perf_counter() - t0
     return {"rig": rig, "method": "Effector Retarget", "frames": res.frames, "keys": action_key_count(arm),

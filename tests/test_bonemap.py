@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Bone mapping (addon/bonemap.py) under plain Python: presets, the generic matcher, validation, files.
+"""Bone mapping (addon/retarget/bonemap.py) under plain Python: presets, the generic matcher, validation, files.
 
-addon/bonemap.py uses the project's typed errors through a relative import (``..core.errors``), so it
+addon/retarget/bonemap.py uses the project's typed errors through a relative import (``..core.errors``), so it
 is loaded as part of the real package tree under a stand-in package name ("er_ext", rooted at the
 repository): that works whatever the checkout folder is called (its parent on sys.path would make
 the package name depend on the folder name). A subprocess with Blender's modules blocked proves it
@@ -36,7 +36,7 @@ spec.loader.exec_module(pkg)
 def _load():
     if PKG not in sys.modules:
         exec(LOADER, {})
-    return importlib.import_module(f"{PKG}.addon.bonemap"), importlib.import_module(f"{PKG}.core.errors")
+    return importlib.import_module(f"{PKG}.addon.retarget.bonemap"), importlib.import_module(f"{PKG}.core.errors")
 
 
 bm, errors = _load()
@@ -59,7 +59,7 @@ def chain(*names: str, parent: str | None = None) -> dict:
 
 def test_imports_without_bpy():
     code = ("import sys\nfor m in ('bpy', 'mathutils', 'bpy_extras', 'bmesh'):\n    sys.modules[m] = None\n"
-            + LOADER + f"import {PKG}.addon.bonemap as b\nprint(len(b.ROLES), sorted(b.PRESETS))\n")
+            + LOADER + f"import {PKG}.addon.retarget.bonemap as b\nprint(len(b.ROLES), sorted(b.PRESETS))\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("14 ")

@@ -185,7 +185,7 @@ def _dlc_csv(rng, frames: int = 4) -> str:
 
 
 def _bonemap():
-    """addon.bonemap (bpy-free) loaded as part of the extension package, with that package's errors."""
+    """addon.retarget.bonemap (bpy-free) loaded as part of the extension package, with that package's errors."""
     pkg = "er_ext"
     if pkg not in sys.modules:
         spec = importlib.util.spec_from_file_location(pkg, str(ROOT / "__init__.py"),
@@ -193,7 +193,7 @@ def _bonemap():
         mod = importlib.util.module_from_spec(spec)
         sys.modules[pkg] = mod
         spec.loader.exec_module(mod)
-    return importlib.import_module(f"{pkg}.addon.bonemap"), importlib.import_module(f"{pkg}.core.errors")
+    return importlib.import_module(f"{pkg}.addon.retarget.bonemap"), importlib.import_module(f"{pkg}.core.errors")
 
 
 @lru_cache(maxsize=None)

@@ -8,7 +8,7 @@ import pytest
 from scipy.interpolate import CubicHermiteSpline
 from scipy.spatial.transform import Rotation
 
-from addon import rigmath as rm
+from addon.retarget import rigmath as rm
 from core.kinematics import BEND_SIGN, JointLimits, limb_fk, plane_direction
 
 

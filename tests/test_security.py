@@ -106,7 +106,7 @@ def test_text_grep_agrees():
     unusual syntax; hits must be the allowed ones or words inside strings/comments this test lists."""
     pattern = re.compile(r"\b(eval|exec)\s*\(|\bpickle\b|\bmarshal\b|yaml\.load|^\s*(import|from)\s+"
                          r"(socket|urllib|http|requests|subprocess)\b", re.M)
-    harmless = {("addon/bonemap.py", "socket")}  # "socket" is a bone-name word there, not a module
+    harmless = {("addon/retarget/bonemap.py", "socket")}  # "socket" is a bone-name word there, not a module
     hits = set()
     for p in PRODUCT:
         for m in pattern.finditer(p.read_text(encoding="utf-8")):

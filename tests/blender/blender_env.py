@@ -58,5 +58,5 @@ def _disable():
 
 
 def ext_module(name: str):
-    """Import a submodule of the enabled extension, e.g. ext_module("addon.bonemap")."""
+    """Import a submodule of the enabled extension, e.g. ext_module("addon.retarget.bonemap")."""
     return importlib.import_module(f"{EXT_MODULE}.{name}")

@@ -56,7 +56,7 @@ def synthetic_motion(n_frames: int = 40, start: int = 1, fps: float = 30.0, came
 
 
 def ext_submodule(monkeypatch, name: str):
-    """The extension's submodule ``name`` (``addon.retarget``), or an empty stand-in put in sys.modules
+    """The extension's submodule ``name`` (``addon.retarget.keyframes``), or an empty stand-in put in sys.modules
     (and on its package) for the test when the real one does not exist yet."""
     full = f"{EXT_MODULE}.{name}"
     try:
@@ -96,7 +96,7 @@ def fake_stages(monkeypatch, motion=None, fail_in_retarget: bool = False):
 
     def retarget(armature_obj, motion, mapping, measurement=None, *, action_name=None, progress=None, report=print):
         calls["retarget"].append((armature_obj.name, dict(mapping), action_name))
-        fc = ext_module("addon.fcurves")
+        fc = ext_module("addon.common.fcurves")
         writer = fc.new_action(armature_obj, action_name or "Take")
         act = writer.action
         root = mapping["root"]
@@ -110,7 +110,7 @@ def fake_stages(monkeypatch, motion=None, fail_in_retarget: bool = False):
                                      max_deviation_mm=12.0, rms_deviation_mm=5.0, warnings=[])
 
     monkeypatch.setattr(pipeline, "solve", solve)
-    monkeypatch.setattr(ext_submodule(monkeypatch, "addon.retarget"), "retarget", retarget, raising=False)
+    monkeypatch.setattr(ext_submodule(monkeypatch, "addon.retarget.keyframes"), "retarget", retarget, raising=False)
     return calls
 
 

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""addon.anim on this track's action API: new action + slot, grouped F-curves, bulk Bezier keys that evaluate to
+"""addon.common.anim on this track's action API: new action + slot, grouped F-curves, bulk Bezier keys that evaluate to
 the B-spline they came from (float32 precision), handle types that survive update(), and a clean discard."""
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ def _random_spline(rng, n_knots=14):
 def test_enum_values_come_from_rna(ext):
     import bpy
 
-    anim = ext_module("addon.anim")
+    anim = ext_module("addon.common.anim")
     items = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items
     assert anim.keyframe_enum("interpolation", "BEZIER") == items["BEZIER"].value
     assert anim.keyframe_enum("handle_left_type", "FREE") != anim.keyframe_enum("handle_left_type", "AUTO")
@@ -49,8 +49,8 @@ def test_enum_values_come_from_rna(ext):
 def test_bezier_keys_evaluate_to_the_spline(ext, rng, handle):
     import bpy
 
-    anim = ext_module("addon.anim")
-    rm = ext_module("addon.rigmath")
+    anim = ext_module("addon.common.anim")
+    rm = ext_module("addon.retarget.rigmath")
     obj = _empty(bpy)
     w = anim.ActionWriter(obj, "spline_test")
     assert obj.animation_data.action == w.action
@@ -89,7 +89,7 @@ def test_bezier_keys_evaluate_to_the_spline(ext, rng, handle):
 def test_constant_key_holds(ext):
     import bpy
 
-    anim = ext_module("addon.anim")
+    anim = ext_module("addon.common.anim")
     obj = _empty(bpy)
     w = anim.ActionWriter(obj, "hold")
     fc = w.fcurve("rotation_euler", 2, "Object Transforms")
@@ -100,7 +100,7 @@ def test_constant_key_holds(ext):
 def test_discard_restores_the_previous_state(ext):
     import bpy
 
-    anim = ext_module("addon.anim")
+    anim = ext_module("addon.common.anim")
     obj = _empty(bpy, "fresh")
     w = anim.ActionWriter(obj, "gone")
     w.fcurve("location", 0, "G")

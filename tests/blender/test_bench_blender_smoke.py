@@ -83,8 +83,8 @@ def test_baseline_setup_keeps_the_rest_pose(bench, rig):
     import bpy
 
     arm = bench.open_rig(rig)
-    mapping = bench.ext("addon.workflow").detect(arm).mapping
-    meas = bench.ext("addon.measure").measure_rig(arm, mapping, compute_rest_channels=False)
+    mapping = bench.ext("addon.retarget.take").detect(arm).mapping
+    meas = bench.ext("addon.retarget.measure").measure_rig(arm, mapping, compute_rest_channels=False)
     EFF = bench.ext("core.names").EFFECTORS
     rest = np.array([meas.joints[e] for e in EFF])
     frames = np.array([0, 1])

@@ -24,7 +24,7 @@ def take(ext, tmp_path) -> dict:
 
 
 def retarget(ob, capture, **kw):
-    return ext_module("addon.workflow").retarget_take(ob, capture, report=lambda m: None, **kw)
+    return ext_module("addon.retarget.take").retarget_take(ob, capture, report=lambda m: None, **kw)
 
 
 def errors():
@@ -46,7 +46,7 @@ def _user_keys(act) -> list:
 def test_missing_mapped_bones(take):
     ob = basic_rig()
     act = user_action(ob)
-    mapping = {r: r for r in ext_module("addon.bonemap").ROLES}
+    mapping = {r: r for r in ext_module("addon.retarget.bonemap").ROLES}
     mapping.update(root="Root", head="Head", LeftHand="NoSuchBone")
     assert_fails_and_changes_nothing(ob, take, errors().RetargetError, r"LeftHand.*NoSuchBone|NoSuchBone.*LeftHand",
                                      mapping=mapping)
@@ -199,7 +199,7 @@ def test_zero_length_bone(take):
     gone = "LeftForearm" not in ob.data.bones
     if gone:
         assert_fails_and_changes_nothing(ob, take, errors().RetargetError, r"LeftForearm")
-    mapping = {r: r for r in ext_module("addon.bonemap").ROLES}
+    mapping = {r: r for r in ext_module("addon.retarget.bonemap").ROLES}
     mapping.update(root="Root", head="Head", LeftForearm="LeftUpperArm")
     if gone:
         mapping["LeftForearm"] = "LeftUpperArm"
@@ -210,7 +210,7 @@ def test_non_uniform_scale_works_with_a_warning(take):
     ob = basic_rig()
     ob.scale = (1.0, 1.6, 1.0)
     messages = []
-    res = ext_module("addon.workflow").retarget_take(ob, take, report=messages.append)
+    res = ext_module("addon.retarget.take").retarget_take(ob, take, report=messages.append)
     assert any("non-uniform object scale" in m and "apply the scale" in m for m in messages)
     assert res.frames == 30 and ob.animation_data.action.name == res.action
     assert np.isfinite(res.max_rig_deviation)

@@ -129,7 +129,7 @@ def _gate_solve(monkeypatch, at=0.3):
 def test_job_cancel_mid_solve_changes_nothing(ext, take_dir, monkeypatch):
     import bpy
 
-    workflow = ext_module("addon.workflow")
+    workflow = ext_module("addon.retarget.take")
     cap = _write_take(take_dir)
     ob = _rig_with_user_action()
     before = scene_state([ob.name])
@@ -157,7 +157,7 @@ def test_job_cancel_mid_solve_changes_nothing(ext, take_dir, monkeypatch):
 def test_job_steps_to_the_same_result_as_retarget_take(ext, take_dir):
     import bpy
 
-    workflow = ext_module("addon.workflow")
+    workflow = ext_module("addon.retarget.take")
     cap = _write_take(take_dir)
     ob = basic_rig()
     job = workflow.RetargetJob(ob, cap, {}, action_name="stepped", report=lambda m: None)
@@ -179,7 +179,7 @@ def test_job_steps_to_the_same_result_as_retarget_take(ext, take_dir):
 
 
 def test_retarget_take_cancelled_by_its_callback_rolls_back(ext, take_dir):
-    workflow = ext_module("addon.workflow")
+    workflow = ext_module("addon.retarget.take")
     Cancelled = ext_module("core.errors").Cancelled
     cap = _write_take(take_dir)
     ob = _rig_with_user_action()
@@ -214,7 +214,7 @@ def _scene_take(bpy, cap):
 def test_modal_cancel_puts_everything_back(ext, take_dir, monkeypatch):
     import bpy
 
-    ops = ext_module("addon.operators")
+    ops = ext_module("addon.retarget.ops")
     cap = _write_take(take_dir)
     ob = _rig_with_user_action()
     _scene_take(bpy, cap)
@@ -240,7 +240,7 @@ def test_modal_cancel_puts_everything_back(ext, take_dir, monkeypatch):
 def test_modal_runs_to_the_end(ext, take_dir):
     import bpy
 
-    ops = ext_module("addon.operators")
+    ops = ext_module("addon.retarget.ops")
     cap = _write_take(take_dir)
     ob = basic_rig()
     _scene_take(bpy, cap)
@@ -263,7 +263,7 @@ def test_modal_runs_to_the_end(ext, take_dir):
 def test_modal_failure_reports_and_rolls_back(ext, tmp_path, monkeypatch):
     import bpy
 
-    ops = ext_module("addon.operators")
+    ops = ext_module("addon.retarget.ops")
     ob = basic_rig()
     bpy.context.scene.effector_retarget.tracks3d_path = str(write_tracks3d_csv(tmp_path / "t.csv",
                                                                               synthetic_motion()))
@@ -284,7 +284,7 @@ def test_modal_failure_reports_and_rolls_back(ext, tmp_path, monkeypatch):
 
 
 def test_operator_has_the_modal_entry_points(ext):
-    ops = ext_module("addon.operators")
+    ops = ext_module("addon.retarget.ops")
     cls = ops.ER_OT_retarget
     for name in ("invoke", "modal", "cancel", "execute"):
         assert callable(getattr(cls, name)), name
@@ -294,7 +294,7 @@ def test_blender_ending_the_operator_only_stops_the_worker(ext, take_dir, monkey
     """Operator.cancel (a file being loaded): the solver thread stops, nothing is rolled back or reported."""
     import bpy
 
-    ops = ext_module("addon.operators")
+    ops = ext_module("addon.retarget.ops")
     cap = _write_take(take_dir)
     basic_rig()
     _scene_take(bpy, cap)

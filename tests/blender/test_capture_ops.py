@@ -83,7 +83,7 @@ def capture(tmp_path_factory):
 
 
 def _board():
-    return ext_module("addon.capture_ops").make_board(BOARD["kind"], BOARD["cols"], BOARD["rows"],
+    return ext_module("addon.capture_setup.work").make_board(BOARD["kind"], BOARD["cols"], BOARD["rows"],
                                                       BOARD["square_mm"], BOARD["marker_mm"], BOARD["dictionary"])
 
 
@@ -137,13 +137,13 @@ def test_enable_disable_registers_and_removes_everything(bpy_module):
     bpy = bpy_module
     for _ in range(2):
         _enable(bpy)
-        co = ext_module("addon.capture_ops")
+        co = ext_module("addon.capture_setup.work")
         classes = co.PROPERTY_CLASSES + co.CLASSES
         assert sorted(c.__name__ for c in classes) == sorted(OUR_TYPES)
         assert all(c.is_registered for c in classes)
         assert {"calibrate_cameras", "track_markers", "capture_camera_add"} <= set(dir(bpy.ops.er))
         assert "capture_setup" in bpy.types.Scene.bl_rna.properties["effector_retarget"].fixed_type.properties
-        assert all(c in ext_module("addon.properties").CLASSES for c in co.PROPERTY_CLASSES)
+        assert all(c in ext_module("addon.retarget.props").CLASSES for c in co.PROPERTY_CLASSES)
         _disable()
         assert not any(c.is_registered for c in classes)
         assert not any(hasattr(bpy.types, n) for n in OUR_TYPES)
@@ -154,7 +154,7 @@ def test_defaults_are_the_cores(ext):
 
     import bpy
 
-    co = ext_module("addon.capture_ops")
+    co = ext_module("addon.capture_setup.work")
     markers = ext_module("core.markers")
     boards = ext_module("core.boards")
     s = bpy.context.scene.effector_retarget.capture_setup
@@ -167,7 +167,7 @@ def test_defaults_are_the_cores(ext):
                              "--square-mm", "40", "--out", "c.toml"])
     assert co.BOARD_DICTIONARY == cal.dictionary == s.board_dictionary
     assert (s.every, s.origin, s.fix_k3, s.shared_intrinsics) == (cal.every, cal.origin, False, False)
-    props = ext_module("addon.properties")
+    props = ext_module("addon.retarget.props")
     for cls in co.PROPERTY_CLASSES:
         assert cls in props.CLASSES
         for p in cls.bl_rna.properties:
@@ -179,7 +179,7 @@ def test_defaults_are_the_cores(ext):
 def test_calibrate_cameras_files_cameras_backgrounds_projection(ext, capture, tmp_path):
     import bpy
 
-    co = ext_module("addon.capture_ops")
+    co = ext_module("addon.capture_setup.work")
     read_calibration = ext_module("core.formats").read_calibration
     scene = bpy.context.scene
     calls, lines = [], []
@@ -225,7 +225,7 @@ def test_calibrate_cameras_files_cameras_backgrounds_projection(ext, capture, tm
     Camera = ext_module("core.cameras").Camera
     true0 = capture["cams"][0]
     for cam, obj, true in zip(cams, (o1, o2), capture["cams"]):
-        ext_module("addon.importer").set_scene_camera(scene, obj)
+        ext_module("addon.retarget.importer").set_scene_camera(scene, obj)
         pinhole = Camera(cam.name, cam.size, cam.K, np.zeros(5), cam.R, cam.t)
         P = _points_in_view(cam, rng)
         got = _blender_pixels(scene, obj, P)
@@ -295,7 +295,7 @@ def test_wrong_board_size_changes_nothing_and_names_the_board(ext, capture, tmp_
 def test_failure_while_building_the_scene_rolls_back(ext, capture, tmp_path, monkeypatch):
     import bpy
 
-    co = ext_module("addon.capture_ops")
+    co = ext_module("addon.capture_setup.work")
     real = co.set_background
     done = []
 
@@ -324,7 +324,7 @@ def test_clip_lens_undistorts_like_opencv(ext, tmp_path):
 
     if "node_tree" not in bpy.types.Scene.bl_rna.properties:
         pytest.skip("Blender 5's compositor node groups: checked on the 4.2 track")
-    co = ext_module("addon.capture_ops")
+    co = ext_module("addon.capture_setup.work")
     Camera = ext_module("core.cameras").Camera
     w, h = SIZE
     K = np.array([[300.0, 0, 150.0], [0, 315.0, 130.0], [0, 0, 1]])
@@ -370,9 +370,9 @@ def test_clip_lens_undistorts_like_opencv(ext, tmp_path):
 def test_track_markers_sync_csv_backgrounds_and_capture_paths(ext, capture, tmp_path):
     import bpy
 
-    co = ext_module("addon.capture_ops")
+    co = ext_module("addon.capture_setup.work")
     fmt = ext_module("core.formats")
-    wf = ext_module("addon.workflow")
+    wf = ext_module("addon.retarget.take")
     scene = bpy.context.scene
     cal = co.calibrate_cameras(scene, capture["board_sources"], _board(), out_dir=tmp_path, origin="camera",
                                fix_k3=True, report=lambda m: None)
@@ -415,7 +415,7 @@ def test_track_markers_sync_csv_backgrounds_and_capture_paths(ext, capture, tmp_
 def test_failing_track_puts_the_backgrounds_back(ext, capture, tmp_path, monkeypatch):
     import bpy
 
-    co = ext_module("addon.capture_ops")
+    co = ext_module("addon.capture_setup.work")
     scene = bpy.context.scene
     cal = co.calibrate_cameras(scene, capture["board_sources"], _board(), out_dir=tmp_path, report=lambda m: None)
 
@@ -530,7 +530,7 @@ class _Layout:
 def test_sidebar_panels_draw_existing_properties_and_operators(ext, capture):
     import bpy
 
-    co = ext_module("addon.capture_ops")
+    co = ext_module("addon.capture_setup.work")
     cs = bpy.context.scene.effector_retarget.capture_setup
     _set_rows(cs, [("cam1", capture["board_sources"]["cam1"], "")])
     cs.summary = "cam1: RMS 0.1 px"

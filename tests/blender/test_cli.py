@@ -171,7 +171,7 @@ def test_script_forms(ext, tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     doc = json.loads(r.stdout[r.stdout.index("{"):r.stdout.rindex("}") + 1])
     assert doc["armature"] == "basic_model" and doc["preset"] == "effector_retarget" and doc["missing"] == []
-    bonemap = ext_module("addon.bonemap")
+    bonemap = ext_module("addon.retarget.bonemap")
     assert bonemap.load_mapping(tmp_path / "map.json") == bonemap.PRESETS["effector_retarget"]
     r = subprocess.run([sys.executable, str(ROOT / "tools" / "retarget_batch.py"), "retarget", "--take", "x.trc",
                         "--rig", str(tmp_path / "none.blend")], capture_output=True, text=True, env=env, timeout=300)

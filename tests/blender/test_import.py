@@ -54,7 +54,7 @@ def _cv_pixels(cam, points):
 def test_blender_camera_projects_like_opencv(ext, rng, size, K):
     import bpy
 
-    imp = ext_module("addon.importer")
+    imp = ext_module("addon.retarget.importer")
     cam = _look_at_camera("cam", size, K, np.array([0.7, -4.0, 1.4]), [0.1, 0.2, 1.0])
     scene = bpy.context.scene
     col = bpy.data.collections.new("test")
@@ -78,7 +78,7 @@ def test_real_calibration_cameras(ext):
     import bpy
 
     fmt = ext_module("core.formats.calibration")
-    imp = ext_module("addon.importer")
+    imp = ext_module("addon.retarget.importer")
     cams = fmt.read_calibration(shared_data("multiview", "pose2sim_balancing", "Calib_qualisys.toml"))
     scene = bpy.context.scene
     col = bpy.data.collections.new("calib")
@@ -102,7 +102,7 @@ def test_real_calibration_cameras(ext):
 def test_build_capture_empties_markers_and_diagnostics(ext):
     import bpy
 
-    imp = ext_module("addon.importer")
+    imp = ext_module("addon.retarget.importer")
     cam = _look_at_camera("left", (1280, 720), [[1000, 0, 640], [0, 1000, 360], [0, 0, 1]],
                           np.array([-1.0, -4.0, 1.2]), [0, 0, 1])
     m = synthetic_motion(n_frames=40, start=11, fps=30.0)
@@ -172,7 +172,7 @@ def test_import_operator_calibration_and_2d_tracks(ext, monkeypatch):
 def test_failed_import_changes_nothing(ext, tmp_path, monkeypatch):
     import bpy
 
-    imp = ext_module("addon.importer")
+    imp = ext_module("addon.retarget.importer")
     m = synthetic_motion(n_frames=30)
     path = write_tracks3d_csv(tmp_path / "walk.csv", m)
     fake_stages(monkeypatch, motion=m)

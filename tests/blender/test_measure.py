@@ -31,7 +31,7 @@ def make_rigs():
 
 @pytest.fixture
 def mods(ext):
-    return (blender_env.ext_module("addon.measure"), blender_env.ext_module("addon.bonemap"),
+    return (blender_env.ext_module("addon.retarget.measure"), blender_env.ext_module("addon.retarget.bonemap"),
             blender_env.ext_module("core.body"), blender_env.ext_module("core.kinematics"))
 
 

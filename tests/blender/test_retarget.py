@@ -202,8 +202,8 @@ RIGS = {
 def test_rig_follows_core_fk_at_every_frame(ext, rig):
     import bpy
 
-    rt = ext_module("addon.retarget")
-    measure = ext_module("addon.measure")
+    rt = ext_module("addon.retarget.keyframes")
+    measure = ext_module("addon.retarget.measure")
     rng = np.random.default_rng(sum(map(ord, rig)))
     obj = build_rig(bpy, rng, rig, **RIGS[rig])
     meas = measure.measure_rig(obj, MAPPING, compute_rest_channels=False)
@@ -252,8 +252,8 @@ def test_keys_are_the_mapped_values_and_the_poses_at_keys(ext):
     import bpy
     from mathutils import Matrix
 
-    rt = ext_module("addon.retarget")
-    measure = ext_module("addon.measure")
+    rt = ext_module("addon.retarget.keyframes")
+    measure = ext_module("addon.retarget.measure")
     rng = np.random.default_rng(7)
     obj = build_rig(bpy, rng, "keys", pose="A", obj_matrix=mixamo_matrix(), offset=(0.4, -0.2, 0.0))
     meas = measure.measure_rig(obj, MAPPING, compute_rest_channels=False)
@@ -319,8 +319,8 @@ def _action_data(bpy, action, obj):
 def test_existing_action_untouched_and_keys_are_the_animation(ext):
     import bpy
 
-    rt = ext_module("addon.retarget")
-    measure = ext_module("addon.measure")
+    rt = ext_module("addon.retarget.keyframes")
+    measure = ext_module("addon.retarget.measure")
     rng = np.random.default_rng(11)
     obj = build_rig(bpy, rng, "existing", pose="T", obj_matrix=moved(0.0, (0.0, 0.0, 0.0)))
     pb = obj.pose.bones["UpperArm.L"]
@@ -372,9 +372,9 @@ def test_existing_action_untouched_and_keys_are_the_animation(ext):
 def test_failure_changes_nothing(ext, monkeypatch):
     import bpy
 
-    rt = ext_module("addon.retarget")
-    anim = ext_module("addon.anim")
-    measure = ext_module("addon.measure")
+    rt = ext_module("addon.retarget.keyframes")
+    anim = ext_module("addon.common.anim")
+    measure = ext_module("addon.retarget.measure")
     rng = np.random.default_rng(3)
     obj = build_rig(bpy, rng, "fail", pose="T", obj_matrix=moved(0.0, (0.0, 0.0, 0.0)), rotation_modes=("XYZ",))
     meas = measure.measure_rig(obj, MAPPING, compute_rest_channels=False)
@@ -410,8 +410,8 @@ def test_rotation_mode_override_and_nonuniform_scale_reported(ext):
     is reported as the depsgraph measures it."""
     import bpy
 
-    rt = ext_module("addon.retarget")
-    measure = ext_module("addon.measure")
+    rt = ext_module("addon.retarget.keyframes")
+    measure = ext_module("addon.retarget.measure")
     rng = np.random.default_rng(5)
     m = moved(10.0, (0.0, 0.0, 0.0))
     m[:3, :3] = m[:3, :3] @ np.diag([1.0, 1.0, 1.15])

@@ -21,7 +21,7 @@ def _warnings(res):
 
 
 def test_ik_mode_rigify_is_warned_fk_mode_is_not(ext, bpy_module):
-    workflow = ext_module("addon.workflow")
+    workflow = ext_module("addon.retarget.take")
     ob = _rig(bpy_module)
     res = workflow.retarget_take(ob, TAKE, report=lambda *a, **k: None)
     assert not any("IK mode" in w for w in _warnings(res)), _warnings(res)   # the sample rig is switched to FK

@@ -107,7 +107,7 @@ def test_script_writes_a_file(bpy_module, tmp_path):
 
 def test_basic_model_is_the_papers_model(bpy_module, ext):
     """8 joints / 15 DOF: one root that carries the translation and four 2-segment limbs ending in hands/feet."""
-    bonemap = blender_env.ext_module("addon.bonemap")
+    bonemap = blender_env.ext_module("addon.retarget.bonemap")
     ob = open_rig(bpy_module, "basic_model")
     bones = ob.data.bones
     assert bones["Root"].parent is None

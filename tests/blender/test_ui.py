@@ -37,20 +37,20 @@ def test_enable_disable_enable_leaves_nothing(bpy_module):
     assert _ours_on_bpy_types(bpy) == []
     for _ in range(2):
         _enable(bpy)
-        classes = [c for m in ("properties", "operators", "panels", "capture_ops")
+        classes = [c for m in ("retarget.props", "retarget.ops", "retarget.panels", "capture_setup.work")
                    for c in ext_module(f"addon.{m}").CLASSES]
         assert sorted(c.__name__ for c in classes) == sorted(OUR_TYPES)
         assert all(c.is_registered for c in classes)
         assert set(_ours_on_bpy_types(bpy)) <= set(OUR_TYPES)
         assert hasattr(bpy.types.Scene, "effector_retarget") and hasattr(bpy.types.Object, "effector_retarget")
-        assert f"{EXT_MODULE}.addon.operators.menu_import_capture" in _import_menu_funcs(bpy)
+        assert f"{EXT_MODULE}.addon.retarget.ops.menu_import_capture" in _import_menu_funcs(bpy)
         assert "retarget" in dir(bpy.ops.er)
         _disable()
         assert _ours_on_bpy_types(bpy) == []
         assert not any(c.is_registered for c in classes)
         assert not hasattr(bpy.types.Scene, "effector_retarget")
         assert not hasattr(bpy.types.Object, "effector_retarget")
-        assert f"{EXT_MODULE}.addon.operators.menu_import_capture" not in _import_menu_funcs(bpy)
+        assert f"{EXT_MODULE}.addon.retarget.ops.menu_import_capture" not in _import_menu_funcs(bpy)
 
 
 def test_manifest_matches_the_issue_and_validates(tmp_path):
@@ -78,7 +78,7 @@ def _all_props(cls):
 
 
 def test_every_property_is_described(ext):
-    props = ext_module("addon.properties")
+    props = ext_module("addon.retarget.props")
     for cls in props.CLASSES:
         for p in _all_props(cls):
             assert p.name and p.description, f"{cls.__name__}.{p.identifier} needs a name and a description"
@@ -91,9 +91,9 @@ def test_defaults_are_the_papers_and_the_pipelines(ext):
 
     kin = ext_module("core.kinematics")
     pipeline = ext_module("core.pipeline")
-    wf = ext_module("addon.workflow")
+    wf = ext_module("addon.retarget.take")
     s = bpy.context.scene.effector_retarget
-    lim = ext_module("addon.properties").limits_degrees(s.limits)
+    lim = ext_module("addon.retarget.props").limits_degrees(s.limits)
     np.testing.assert_allclose(kin.JointLimits.from_dict(lim).table, kin.JointLimits.paper().table, atol=1e-4)
     ref = pipeline.SolveOptions()
     opts = wf.make_solve_options(wf.options_from_settings(s))
@@ -136,7 +136,7 @@ class _Layout:
 def test_sidebar_draws_existing_properties_and_operators(ext):
     import bpy
 
-    panels = ext_module("addon.panels")
+    panels = ext_module("addon.retarget.panels")
     ob = basic_rig()
     bpy.context.scene.effector_retarget.armature = ob
     bpy.ops.er.detect_mapping()
@@ -165,7 +165,7 @@ def test_sidebar_draws_existing_properties_and_operators(ext):
 def test_detect_save_load_mapping(ext, tmp_path):
     import bpy
 
-    bonemap = ext_module("addon.bonemap")
+    bonemap = ext_module("addon.retarget.bonemap")
     ob = basic_rig()
     bpy.context.scene.effector_retarget.armature = ob
     assert bpy.ops.er.detect_mapping() == {"FINISHED"}
@@ -246,7 +246,7 @@ def test_retarget_operator_summary_and_progress(ext, tmp_path, monkeypatch):
     motion = synthetic_motion(n_frames=50)
     s.tracks3d_path = str(write_tracks3d_csv(tmp_path / "take.csv", motion))
     calls = fake_stages(monkeypatch, motion=motion)
-    progress = ext_module("addon.progress")
+    progress = ext_module("addon.common.progress")
     seen = []
     real = progress.wm_progress
     monkeypatch.setattr(progress, "wm_progress", lambda wm: real(_RecordingWM(seen) if wm is not None else None))
@@ -281,7 +281,7 @@ class _RecordingWM:
 
 
 def test_progress_outermost_only_clamped_and_ended(ext):
-    progress = ext_module("addon.progress")
+    progress = ext_module("addon.common.progress")
     log = []
     wm = _RecordingWM(log)
     with pytest.raises(ValueError):
@@ -298,8 +298,8 @@ def test_progress_outermost_only_clamped_and_ended(ext):
 def test_contact_sheet_shows_the_rig_moving(ext, tmp_path):
     import bpy
 
-    report = ext_module("addon.report")
-    fc = ext_module("addon.fcurves")
+    report = ext_module("addon.retarget.report")
+    fc = ext_module("addon.common.fcurves")
     ob = basic_rig()
     for o in list(bpy.data.objects):  # the stand-in mesh path: no skinned mesh
         if o.type == "MESH":

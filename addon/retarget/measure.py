@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.body import Body
-from ..core.errors import InputError
-from ..core.names import EFFECTORS, LIMB_ROOTS
+from ...core.body import Body
+from ...core.errors import InputError
+from ...core.names import EFFECTORS, LIMB_ROOTS
 from . import bonemap
 
 # joint name -> role whose bone HEAD is the joint (the Head effector is computed separately).
@@ -224,7 +224,7 @@ def measure_rig(armature_obj, mapping: dict, *, compute_rest_channels: bool = Tr
 def _with_rest_channels(m: RigMeasurement) -> RigMeasurement:
     """The measurement with rest_channels (and rest_flags) from core.ik.solve_ik."""
     try:
-        from ..core.ik import solve_ik
+        from ...core.ik import solve_ik
     except ImportError as e:  # the IK is part of the core; keep measuring without it
         return RigMeasurement(m.armature, m.mapping, m.body, m.joints, m.floor_z, m.model_to_world, m.origin,
                               None, None, m.notes + [f"rest channels not computed: {e}"])

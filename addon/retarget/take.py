@@ -7,8 +7,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..core.errors import InputError, RetargetError
-from .progress import sub_range
+from ...core.errors import InputError, RetargetError
+from ..common.progress import sub_range
 
 
 class MappingError(RetargetError):
@@ -33,7 +33,7 @@ def domain_errors() -> tuple:
 
 def options_from_settings(settings) -> dict:
     """Scene.effector_retarget -> plain SolveOptions keyword values (limits as the degrees dict)."""
-    from .properties import limits_degrees
+    from .props import limits_degrees
 
     return {
         "fps": settings.fps or None,
@@ -60,8 +60,8 @@ def capture_from_settings(settings) -> dict:
 
 def make_solve_options(options: dict | None):
     """SolveOptions from plain values (``limits`` a JointLimits, a degrees dict or None = the paper's)."""
-    from ..core.kinematics import JointLimits
-    from ..core.pipeline import SolveOptions
+    from ...core.kinematics import JointLimits
+    from ...core.pipeline import SolveOptions
 
     kw = dict(options or {})
     lim = kw.pop("limits", None)
@@ -90,7 +90,7 @@ def tracks2d_argument(path: str):
 
 def load_take(capture: dict, fps: float | None = None):
     """core.pipeline.load_capture on a ``{"calibration", "tracks2d", "tracks3d"}`` dict of paths."""
-    from ..core.pipeline import load_capture
+    from ...core.pipeline import load_capture
 
     t3 = capture.get("tracks3d") or None
     cal = capture.get("calibration") or None
@@ -163,7 +163,7 @@ def store_detection(armature_obj, det) -> None:
     if getattr(armature_obj, "override_library", None) is not None:
         return  # a library override's collection properties cannot grow: the mapping is detected again next time
     if det is not None and getattr(armature_obj, "effector_retarget", None) is not None:
-        from .properties import store_mapping
+        from .props import store_mapping
 
         store_mapping(armature_obj, det.mapping, bonemap.ALL_ROLES, det.preset, det.confidence)
 
@@ -204,7 +204,7 @@ def dropped_mask(removed, n_frames: int):
     ``diagnostics["removed"]`` reason codes; samples that were never seen (MISSING) are not drops."""
     import numpy as np
 
-    from ..core.outliers import KEPT, MISSING
+    from ...core.outliers import KEPT, MISSING
 
     r = np.asarray(removed if removed is not None else np.zeros((n_frames, 5)))
     r = r.reshape(n_frames, -1) if r.size else np.zeros((n_frames, 5))
@@ -216,7 +216,7 @@ def clamped_mask(flags, n_frames: int):
     in ``diagnostics["clamped"]`` (a resolved ambiguity is not a clamp)."""
     import numpy as np
 
-    from ..core.ik import LIMIT_CLAMPED, REACH_CLAMPED
+    from ...core.ik import LIMIT_CLAMPED, REACH_CLAMPED
 
     f = np.asarray(flags if flags is not None else np.zeros((n_frames, 4)))
     f = f.reshape(n_frames, -1).astype(np.int64) if f.size else np.zeros((n_frames, 4), np.int64)
@@ -340,7 +340,7 @@ class RetargetJob:
                 self._key()
                 self.stage = "done"
             elif self.stage == "cancelled":
-                from ..core.errors import Cancelled
+                from ...core.errors import Cancelled
 
                 raise Cancelled("the retarget was cancelled")
         except BaseException:
@@ -380,13 +380,13 @@ class RetargetJob:
 
     def _check_cancel(self) -> None:
         if self._cancel.is_set():
-            from ..core.errors import Cancelled
+            from ...core.errors import Cancelled
 
             raise Cancelled("the retarget was cancelled")
 
     def _prepare(self) -> None:
         from .measure import measure_rig
-        from .transaction import Snapshot
+        from ..common.transaction import Snapshot
 
         self._t0 = time.perf_counter()
         self._snapshot = Snapshot(self.scene, [self.armature_obj])
@@ -414,7 +414,7 @@ class RetargetJob:
         self.fraction = max(self.fraction, min(1.0, max(0.0, float(fraction))))
 
     def _solve(self, report) -> None:
-        from ..core import pipeline
+        from ...core import pipeline
 
         def prog(f):
             self._check_cancel()
@@ -430,7 +430,7 @@ class RetargetJob:
         self._lap("solve")
 
     def _key(self) -> None:
-        from .retarget import retarget
+        from .keyframes import retarget
 
         motion = self._outcome["motion"]
         res = retarget(self.armature_obj, motion, self.used, self.measurement, action_name=self.action_name,
@@ -490,7 +490,7 @@ def store_summary(scene, result: TakeResult, seconds: float = 0.0) -> None:
 def import_body(armature_obj=None, height: float = 1.75, report=print):
     """The body the imported targets are filtered for: the armature's measured body when it has a usable
     mapping, else the default body of ``height`` metres."""
-    from ..core.body import default_body
+    from ...core.body import default_body
 
     if armature_obj is not None:
         used, _, _ = resolve_mapping(armature_obj, report=report)
@@ -507,9 +507,9 @@ def import_capture(scene, capture: dict, *, fps: float | None = None, armature_o
 
     Returns importer.ImportResult.
     """
-    from ..core.pipeline import solve
+    from ...core.pipeline import solve
     from .importer import build_capture
-    from .transaction import all_or_nothing
+    from ..common.transaction import all_or_nothing
 
     prog = progress or (lambda f: None)
     opts = make_solve_options({**(options or {}), **({"fps": fps} if fps else {})})

@@ -108,7 +108,7 @@ def render_contact_sheet(scene, armature_obj, path: str | Path, frames=None, *, 
     (camera, stand-in mesh, render settings) is removed or restored before it returns.
     """
     if armature_obj is None or armature_obj.type != "ARMATURE":
-        from ..core.errors import InputError
+        from ...core.errors import InputError
 
         raise InputError("the contact sheet needs an armature object")
     frames = list(frames) if frames is not None else _frames(scene, armature_obj, count)

@@ -12,7 +12,7 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
                        IntVectorProperty, StringProperty)
 from bpy.types import Operator, OperatorFileListElement, Panel, PropertyGroup, UIList
 
-from ..core.names import EFFECTORS
+from ...core.names import EFFECTORS
 
 # Defaults of the core, kept here as plain values so that registering imports neither numpy nor cv2
 # (a test checks them against core.markers and core.boards).
@@ -145,7 +145,7 @@ class TrackOutcome:
 
 
 def _input_error(message: str, **kw):
-    from ..core.errors import InputError
+    from ...core.errors import InputError
 
     return InputError(message, **kw)
 
@@ -167,14 +167,14 @@ def _output_dir(out_dir, sources: dict) -> Path:
 
 def _is_video(path) -> bool:
     """An existing file that is not an image (as core.calibrate.list_images decides)."""
-    from ..core.calibrate import IMAGE_SUFFIXES
+    from ...core.calibrate import IMAGE_SUFFIXES
 
     p = Path(str(path))
     return p.is_file() and p.suffix.lower() not in IMAGE_SUFFIXES
 
 
 def _image_suffixes() -> tuple:
-    from ..core.calibrate import IMAGE_SUFFIXES
+    from ...core.calibrate import IMAGE_SUFFIXES
 
     return IMAGE_SUFFIXES
 
@@ -182,7 +182,7 @@ def _image_suffixes() -> tuple:
 def make_board(kind: str, cols: int, rows: int, square_mm: float, marker_mm: float = 0.0,
                dictionary: str = BOARD_DICTIONARY, legacy: bool = False):
     """core.boards.Board from the UI's units (millimetres)."""
-    from ..core.boards import Board
+    from ...core.boards import Board
 
     return Board(kind, int(cols), int(rows), float(square_mm) / 1000.0,
                  float(marker_mm) / 1000.0 if kind == "charuco" else 0.0, dictionary, bool(legacy))
@@ -217,7 +217,7 @@ def _restore_clip(clip, state) -> None:
 def _scene_transaction(scene, camera_objects=()):
     """all_or_nothing (transaction.py) plus what it does not watch: new movie clips are removed, the frame
     start and lens of the existing ones and the backgrounds of ``camera_objects`` are put back."""
-    from .transaction import all_or_nothing
+    from ..common.transaction import all_or_nothing
 
     clips = {c.as_pointer(): _clip_state(c) for c in bpy.data.movieclips}
     backgrounds = {o.name: [(b.source, b.clip, b.clip_user.use_render_undistorted) for b in o.data.background_images]
@@ -247,7 +247,7 @@ def _scene_transaction(scene, camera_objects=()):
 
 def _first_file(source) -> tuple[str, int] | None:
     """(first image path, its frame key) of an image set, or None for a video."""
-    from ..core.calibrate import list_images
+    from ...core.calibrate import list_images
 
     images = list_images(source)
     if not images:
@@ -265,7 +265,7 @@ def set_clip_lens(clip, cam) -> None:
     and p1 changes sign; the pixel aspect is fy / fx. Rational terms (k4..k6) have no Blender counterpart and
     are left out. Checked against cv2.undistort through the compositor's Movie Distortion node (tests).
     """
-    from .importer import SENSOR_MM
+    from ..retarget.importer import SENSOR_MM
 
     w, h = cam.size
     fx, fy = float(cam.K[0, 0]), float(cam.K[1, 1])
@@ -357,9 +357,9 @@ def calibrate_cameras(scene, sources: dict, board, *, out_dir=None, every: int =
     core.errors.InputError (CalibrationError for a board that does not match, with the parameter to fix)
         The scene is left as it was; no file is written when the calibration fails.
     """
-    from ..core.calibrate import calibrate, write_calibration
-    from . import importer
-    from .progress import sub_range
+    from ...core.calibrate import calibrate, write_calibration
+    from ..retarget import importer
+    from ..common.progress import sub_range
 
     _require_cv2()
     if not sources:
@@ -407,7 +407,7 @@ _UI_WORDS = (("--cols", "Columns"), ("--rows", "Rows"), ("--square-mm", "Square 
 @contextmanager
 def _ui_words():
     """Re-raise the core's InputError with the sidebar's labels in place of command-line options."""
-    from ..core.errors import InputError
+    from ...core.errors import InputError
 
     try:
         yield
@@ -422,8 +422,8 @@ def _ui_words():
 
 def _check_against_calibration(videos: dict, calibration) -> dict:
     """{name: core Camera} of the calibration; raises when a video's camera is not in it or has another size."""
-    from ..core.formats import read_calibration
-    from ..core.track import video_info
+    from ...core.formats import read_calibration
+    from ...core.track import video_info
 
     cams = {c.name: c for c in read_calibration(calibration)}
     for name, v in videos.items():
@@ -474,10 +474,10 @@ def track_markers(scene, videos: dict, markers=None, *, out_path=None, calibrati
     -------
     TrackOutcome
     """
-    from ..core.formats.tracks2d import write_tracks2d_csv
-    from ..core.markers import MarkerSet
-    from ..core.track import track_videos
-    from .progress import sub_range
+    from ...core.formats.tracks2d import write_tracks2d_csv
+    from ...core.markers import MarkerSet
+    from ...core.track import track_videos
+    from ..common.progress import sub_range
 
     _require_cv2()
     if not videos:
@@ -501,7 +501,7 @@ def track_markers(scene, videos: dict, markers=None, *, out_path=None, calibrati
         tracks = track_videos(videos, markers, every=every, fps=fps, progress=sub_range(progress, 0.0, 0.95))
     blind = [n for n, rate in tracks.meta["detection_rate"].items() if not any(rate.values())]
     if blind:
-        from ..core.errors import CaptureError
+        from ...core.errors import CaptureError
 
         raise CaptureError(f"none of the markers {markers.describe()} was found in any frame of camera(s) "
                            f"{', '.join(repr(n) for n in blind)}: check the marker ids and dictionary in "
@@ -511,7 +511,7 @@ def track_markers(scene, videos: dict, markers=None, *, out_path=None, calibrati
         lines.append(f"{name}: " + ", ".join(f"{e} {100 * rate[e]:.0f} %" for e in EFFECTORS))
     sync_info = {}
     if sync:
-        from ..core.sync import apply_offsets, estimate_offsets, format_offsets
+        from ...core.sync import apply_offsets, estimate_offsets, format_offsets
 
         off = estimate_offsets(tracks, 0, max_lag or None)
         lines += format_offsets(off, tracks.cameras[0]).splitlines()
@@ -566,7 +566,7 @@ def _settings(context):
 
 
 def _run(op, context, work):
-    from .operators import run_guarded
+    from ..retarget.ops import run_guarded
 
     return run_guarded(op, context, work)
 
@@ -582,7 +582,7 @@ class ER_OT_calibrate_cameras(Operator):
         return _run(self, context, lambda: self._execute(context))
 
     def _execute(self, context):
-        from .progress import wm_progress
+        from ..common.progress import wm_progress
 
         s = _settings(context)
         sources = _rows(s, "board_source", "board video or images")
@@ -615,8 +615,8 @@ class ER_OT_track_markers(Operator):
         return _run(self, context, lambda: self._execute(context))
 
     def _execute(self, context):
-        from ..core.markers import MarkerSet
-        from .progress import wm_progress
+        from ...core.markers import MarkerSet
+        from ..common.progress import wm_progress
 
         s = _settings(context)
         er = context.scene.effector_retarget

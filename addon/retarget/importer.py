@@ -9,8 +9,8 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from ..core.names import EFFECTORS, LIMBS
-from . import fcurves
+from ...core.names import EFFECTORS, LIMBS
+from ..common import fcurves
 
 SENSOR_MM = 36.0
 """Sensor size (mm) along the fitted image side; the lens follows from it and the focal length in pixels."""
@@ -125,7 +125,7 @@ def _diagnostics(scene, collection, name: str, motion, markers: bool) -> tuple[s
     (workflow.dropped_mask / clamped_mask: never-seen samples and resolved ambiguities do not count)."""
     frames = np.asarray(motion.frames)
     F = frames.size
-    from .workflow import clamped_mask, dropped_mask
+    from .take import clamped_mask, dropped_mask
 
     removed = dropped_mask(motion.diagnostics.get("removed"), F)
     clamped = clamped_mask(motion.diagnostics.get("clamped"), F)

@@ -10,8 +10,8 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
                        PointerProperty, StringProperty)
 from bpy.types import PropertyGroup
 
-from ..core.names import LIMBS
-from .capture_ops import ER_CaptureCamera, ER_CaptureSetup
+from ...core.names import LIMBS
+from ..capture_setup.work import ER_CaptureCamera, ER_CaptureSetup
 
 # The paper's joint-limit table, degrees, [limb][angle] = (low, high); theta1 of the right limbs in the
 # continuous form of core.kinematics.JointLimits (the paper's [-180, -45] U [135, 180] is [135, 315]).

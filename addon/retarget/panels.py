@@ -6,12 +6,12 @@ from __future__ import annotations
 import bpy
 from bpy.types import Panel, UIList
 
-from ..core.names import LIMBS
-from .properties import limit_prop_name
+from ...core.names import LIMBS
+from .props import limit_prop_name
 
 
 def _armature(context):
-    from .operators import target_armature
+    from .ops import target_armature
 
     return target_armature(context)
 

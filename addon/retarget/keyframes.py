@@ -17,9 +17,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.errors import InputError
-from ..core.kinematics import BEND_SIGN, forward_kinematics
-from ..core.names import EFFECTORS, LIMBS
+from ...core.errors import InputError
+from ...core.kinematics import BEND_SIGN, forward_kinematics
+from ...core.names import EFFECTORS, LIMBS
 from . import rigmath as rm
 from .bonemap import CHAINS
 
@@ -401,7 +401,7 @@ def retarget(armature_obj, motion, mapping: dict, measurement=None, *, action_na
     t_compute = tick()
 
     # -- write (undone on any failure) ---------------------------------------------------------------
-    from . import anim
+    from ..common import anim
 
     old_modes = {n: pose.bones[n].rotation_mode for n in modes}
     writer = None

@@ -28,7 +28,7 @@ def target_armature(context):
 def run_guarded(op, context, work):
     """Rigify's error path around ``work() -> set``: a domain error is reported as it is, an unexpected one
     with a traceback on the console; the mode and the current frame are restored either way."""
-    from .workflow import domain_errors
+    from .take import domain_errors
 
     obj = context.view_layer.objects.active
     mode = obj.mode if obj is not None else None
@@ -114,7 +114,7 @@ class ER_OT_import_capture(Operator, ImportHelper):
 
     def capture_paths(self) -> dict:
         """Interpret the chosen file with the side-panel options: ``{"calibration", "tracks2d", "tracks3d"}``."""
-        from ..core.errors import InputError
+        from ...core.errors import InputError
 
         chosen = bpy.path.abspath(self.filepath) if self.filepath else ""
         cal = bpy.path.abspath(self.calibration) if self.calibration else ""
@@ -134,7 +134,7 @@ class ER_OT_import_capture(Operator, ImportHelper):
         return run_guarded(self, context, lambda: self._execute(context))
 
     def _execute(self, context):
-        from .workflow import import_capture
+        from .take import import_capture
 
         paths = self.capture_paths()
         arm = target_armature(context) if self.use_armature else None
@@ -152,13 +152,13 @@ class ER_OT_import_capture(Operator, ImportHelper):
 
 
 def _progress(context):
-    from .progress import wm_progress
+    from ..common.progress import wm_progress
 
     return wm_progress(context.window_manager)
 
 
 def _scene_options(context) -> dict:
-    from .workflow import options_from_settings
+    from .take import options_from_settings
 
     return options_from_settings(context.scene.effector_retarget)
 
@@ -188,8 +188,8 @@ class ER_OT_detect_mapping(_ArmatureOperator, Operator):
 
     def _execute(self, context):
         from . import bonemap
-        from .properties import store_mapping
-        from .workflow import detect
+        from .props import store_mapping
+        from .take import detect
 
         arm = target_armature(context)
         det = detect(arm)
@@ -222,8 +222,8 @@ class ER_OT_load_mapping(_ArmatureOperator, Operator, ImportHelper):
         import json
 
         from . import bonemap
-        from .properties import store_mapping
-        from .workflow import check_mapping
+        from .props import store_mapping
+        from .take import check_mapping
 
         arm = target_armature(context)
         path = bpy.path.abspath(self.filepath)
@@ -252,12 +252,12 @@ class ER_OT_save_mapping(_ArmatureOperator, Operator, ExportHelper):
 
     def _execute(self, context):
         from . import bonemap
-        from .properties import mapping_dict
+        from .props import mapping_dict
 
         arm = target_armature(context)
         mapping = mapping_dict(arm)
         if not mapping:
-            from .workflow import MappingError
+            from .take import MappingError
 
             raise MappingError(f"'{arm.name}' has no bone mapping yet: run Detect or pick the bones first")
         path = bpy.path.abspath(self.filepath)
@@ -280,7 +280,7 @@ class ER_OT_retarget(_ArmatureOperator, Operator):
         return run_guarded(self, context, lambda: self._execute(context))
 
     def _execute(self, context):
-        from .workflow import retarget_take
+        from .take import retarget_take
 
         arm = target_armature(context)
         t = time.perf_counter()
@@ -292,13 +292,13 @@ class ER_OT_retarget(_ArmatureOperator, Operator):
         return {"FINISHED"}
 
     def _capture(self, context):
-        from .workflow import capture_from_settings
+        from .take import capture_from_settings
 
         return capture_from_settings(context.scene.effector_retarget)
 
     @staticmethod
     def _finished(op, context, res, seconds):
-        from .workflow import store_summary
+        from .take import store_summary
 
         store_summary(context.scene, res, seconds)
         op.report({"INFO"}, f"'{res.armature}': {res.frames} frames, {res.keys} keys in '{res.action}', "
@@ -352,7 +352,7 @@ class RetargetModal:
     def start(self, context):
         """Create the stepped job (workflow.RetargetJob), the progress bar and the timer; ``{'RUNNING_MODAL'}``."""
         def work():
-            from .workflow import RetargetJob, capture_from_settings
+            from .take import RetargetJob, capture_from_settings
 
             self.job = RetargetJob(target_armature(context), capture_from_settings(context.scene.effector_retarget),
                                    _scene_options(context), action_name=self.action_name,
@@ -423,7 +423,7 @@ class ER_OT_reset_limits(Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
-        from .properties import reset_limits
+        from .props import reset_limits
 
         reset_limits(context.scene.effector_retarget.limits)
         return {"FINISHED"}

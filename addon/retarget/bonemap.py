@@ -17,7 +17,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..core.errors import FormatError
+from ...core.errors import FormatError
 
 ROLES = (
     "root", "head",
