@@ -1,9 +1,13 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The Blender layer: properties, operators, panels, the headless CLI; bpy only inside register()."""
+"""The Blender layer, by feature (docs/addon_architecture.md): Retarget and Capture Setup, each split into work,
+props, ops and panels, on a shared addon/common; the headless CLI on top. bpy only inside register()."""
 
-# Registered in this order, unregistered in reverse: PropertyGroups before the operators and panels
-# that use them, the CLI last. Each module has register()/unregister().
-_MODULES = ("retarget.props", "retarget.ops", "retarget.panels", "capture_setup.work", "cli")
+# Registered in this order, unregistered in reverse: PropertyGroups before what holds or uses them (Capture
+# Setup's before Retarget's Scene.effector_retarget, which points to them), operators before panels, parent
+# panels before their children (Capture Setup's sit inside Retarget's), the CLI last. Each module has
+# register()/unregister().
+_MODULES = ("capture_setup.props", "retarget.props", "retarget.ops", "capture_setup.ops", "retarget.panels",
+            "capture_setup.panels", "cli")
 
 
 def register():

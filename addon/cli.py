@@ -19,12 +19,10 @@ from pathlib import Path
 
 import bpy
 
+from .common.guard import DOMAIN_ERRORS
+
 CLI_ID = "effector_retarget"
 _state: dict = {"handle": None, "child_command": None}
-
-CALIBRATION_NAMES = ("calibration.toml", "calibration.yaml", "calibration.yml", "calibration.xml")
-TRACKS2D_NAMES = ("tracks2d.csv", "tracks2d")
-TRACKS3D_NAMES = ("tracks3d.csv", "tracks3d.trc")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -125,40 +123,6 @@ def find_armature(name: str | None):
     return arms[0]
 
 
-def find_takes(folder) -> list[tuple[str, dict | None, str | None]]:
-    """The take folders directly inside ``folder``, sorted by name: ``(name, capture or None, problem or None)``.
-
-    A take folder holds a calibration (``calibration.toml|yaml|yml|xml``) and 2-D tracks (``tracks2d.csv`` or a
-    ``tracks2d`` folder), or 3-D tracks (``tracks3d.csv``, ``tracks3d.trc`` or a single ``*.trc``). A sub-folder
-    with none of these is listed with the problem (the batch reports it as a failed take and goes on).
-    """
-    from ..core.errors import InputError
-
-    root = Path(folder)
-    if not root.is_dir():
-        raise InputError("the takes folder does not exist", path=str(root))
-    return [(d.name, *take_from_folder(d))
-            for d in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))]
-
-
-def take_from_folder(folder) -> tuple[dict | None, str | None]:
-    """``(capture, None)`` of one take folder (see find_takes), or ``(None, problem)``."""
-    d = Path(folder)
-    if not d.is_dir():
-        return None, f"{d}: the take folder does not exist"
-    cal = next((d / n for n in CALIBRATION_NAMES if (d / n).is_file()), None)
-    t2 = next((d / n for n in TRACKS2D_NAMES if (d / n).exists()), None)
-    t3 = next((d / n for n in TRACKS3D_NAMES if (d / n).is_file()), None)
-    trcs = sorted(d.glob("*.trc"))
-    if t3 is None and len(trcs) == 1:
-        t3 = trcs[0]
-    if cal is not None and t2 is not None:
-        return {"calibration": str(cal.resolve()), "tracks2d": str(t2.resolve()), "tracks3d": None}, None
-    if t3 is not None:
-        return {"calibration": None, "tracks2d": None, "tracks3d": str(t3.resolve())}, None
-    return None, f"{d}: no calibration.toml + tracks2d.csv and no tracks3d.csv/.trc in it"
-
-
 def _unique(name: str, used: set) -> str:
     base, k = name, 2
     while name in used:
@@ -167,33 +131,31 @@ def _unique(name: str, used: set) -> str:
     return name
 
 
-def _takes(args) -> list[tuple[str, dict | None, str | None]]:
-    """Every take of the command line: ``(name, capture or None, problem or None)``, names unique."""
+def _takes(args) -> list:
+    """Every take of the command line (capture.Take), names unique."""
     from ..core.errors import InputError
+    from .retarget.capture import Take, discover_takes, files_from_arguments, take_from_folder
 
     if not args.take and not args.takes_dir and not args.take_dir:
         raise InputError("give the takes: --take CALIBRATION TRACKS2D (or --take TRACKS3D), --take-dir DIR or "
                          "--takes-dir DIR")
     takes, names, used = [], list(args.take_name or []), set()
     for i, files in enumerate(args.take or []):
-        if len(files) == 1:
-            cap = {"calibration": None, "tracks2d": None, "tracks3d": str(Path(files[0]).resolve())}
-        elif len(files) == 2:
-            cap = {"calibration": str(Path(files[0]).resolve()), "tracks2d": str(Path(files[1]).resolve()),
-                   "tracks3d": None}
-        else:
-            raise InputError(f"--take #{i + 1}: give CALIBRATION TRACKS2D or TRACKS3D, got {len(files)} files")
+        capture = files_from_arguments(files, f"--take #{i + 1}")
         name = names[i] if i < len(names) else Path(files[-1].rstrip("/\\")).stem
-        takes.append((_unique(name, used), cap, None))
+        takes.append(Take(_unique(name, used), capture))
     for folder in args.take_dir or []:
-        takes.append((_unique(Path(folder.rstrip("/\\")).name, used), *take_from_folder(folder)))
+        takes.append(Take(_unique(Path(folder.rstrip("/\\")).name, used), *take_from_folder(folder)))
     for folder in args.takes_dir or []:
-        for name, cap, problem in find_takes(folder):
-            takes.append((_unique(name, used), cap, problem))
+        for take in discover_takes(folder):
+            takes.append(Take(_unique(take.name, used), take.files, take.problem))
     return takes
 
 
-def _options(args) -> dict:
+def option_values(args) -> dict:
+    """The solver options given on the command line, as SolveOptions field values (flags not given are left
+    out, so SolveOptions' own defaults apply): the batch report's "options" and, through
+    options.make_solve_options, the solver's."""
     from ..core.errors import InputError
 
     opts = {"fps": args.fps, "error_bound": args.error_bound, "filter_strength": args.filter_strength,
@@ -214,89 +176,98 @@ def _say(args, msg: str) -> None:
 
 
 def run_retarget(args) -> int:
-    from .retarget.report import render_contact_sheet, write_json
-    from .retarget.take import domain_errors, retarget_take
+    """Every take onto every rig in this process (or one process per take with ``--jobs``); one report."""
+    from .retarget.bonemap import load_mapping
+    from .retarget.report import write_json
 
     t_all = time.perf_counter()
     takes = _takes(args)
-    opts = _options(args)
+    values = option_values(args)
     if args.jobs != 1:
-        return run_parallel(args, takes, opts, t_all)
-    mapping = None
-    if args.mapping:
-        from .retarget.bonemap import load_mapping
-
-        mapping = load_mapping(args.mapping)
+        return run_parallel(args, takes, values, t_all)
+    mapping = load_mapping(args.mapping) if args.mapping else None
     out_dir = Path(args.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     entries, failed = [], 0
     for rig in (args.rig or [None]):
-        t_rig = time.perf_counter()
-        rig_name = Path(rig).stem if rig else (Path(bpy.data.filepath).stem or "untitled")
-        ok_any = False
-        try:
-            rig_file = _open_rig(rig)
-            arm = find_armature(args.armature)
-        except domain_errors() as e:
-            print(f"error: {e}", file=sys.stderr)
-            entries.append({"rig": rig, "ok": False, "error": str(e)})
-            failed += 1
-            if args.fail_fast:
-                break
-            continue
-        for take, cap, problem in takes:
-            entry = {"rig": rig_file, "armature": arm.name, "take": take, "ok": False}
-            try:
-                if problem:
-                    from ..core.errors import InputError
-
-                    raise InputError(problem)
-                res = retarget_take(arm, cap, opts, mapping=mapping, action_name=take,
-                                    report=lambda m: _say(args, m))
-                act = bpy.data.actions.get(res.action)
-                if act is not None:
-                    act.use_fake_user = True  # every take's action survives the save
-                entry.update(res.summary(), ok=True)
-                _say(args, f"{rig_name} / {take}: {res.frames} frames, {res.keys} keys, "
-                           f"{res.dropped_samples} dropped, {res.clamped_frames} clamped, "
-                           f"max effector error {res.max_effector_error:.4f} m, key deviation {res.max_rig_deviation:.4f} m")
-                ok_any = True
-                if args.contact_sheet:
-                    png = out_dir / args.contact_sheet.format(rig=rig_name, take=take)
-                    entry["contact_sheet"] = str(render_contact_sheet(bpy.context.scene, arm, str(png),
-                                                                      report=lambda m: _say(args, m)))
-            except domain_errors() as e:
-                entry["error"] = str(e)
-                print(f"error: {rig_name} / {take}: {e}", file=sys.stderr)
-            except Exception as e:  # keep going with the other takes; the report says what broke
-                entry["error"] = f"unexpected {type(e).__name__}: {e}"
-                print(f"error: {rig_name} / {take}: {entry['error']}", file=sys.stderr)
-                if args.debug:
-                    traceback.print_exc()
-            entries.append(entry)
-            if not entry["ok"]:
-                failed += 1
-                if args.fail_fast:
-                    break
-        if ok_any:
-            out = out_dir / args.output.format(rig=rig_name)
-            out.parent.mkdir(parents=True, exist_ok=True)
-            bpy.ops.wm.save_as_mainfile(filepath=str(out.resolve()), copy=True)
-            for e in entries:
-                if e.get("rig") == rig_file and e.get("ok"):
-                    e["output"] = str(out)
-            _say(args, f"saved {out}")
-        for e in entries:
-            if e.get("rig") == rig_file:
-                e.setdefault("timings", {})["rig_total"] = round(time.perf_counter() - t_rig, 4)
+        got = _retarget_rig(args, rig, takes, values, mapping, out_dir)
+        entries += got
+        failed += sum(1 for e in got if not e["ok"])
         if failed and args.fail_fast:
             break
     if args.report:
         write_json(args.report, {"format": "effector_retarget.batch_report", "version": 1,
-                                 "options": opts, "mapping_file": args.mapping, "results": entries,
+                                 "options": values, "mapping_file": args.mapping, "results": entries,
                                  "failed": failed, "seconds": round(time.perf_counter() - t_all, 4)})
         _say(args, f"report: {args.report}")
     return 1 if failed else 0
+
+
+def _retarget_rig(args, rig: str | None, takes: list, values: dict, mapping: dict | None, out_dir: Path) -> list:
+    """The report entries of every take onto one rig file (``None`` = the file already open); the rig's file is
+    saved with the takes' actions when one worked."""
+    t_rig = time.perf_counter()
+    rig_name = Path(rig).stem if rig else (Path(bpy.data.filepath).stem or "untitled")
+    try:
+        rig_file = _open_rig(rig)
+        arm = find_armature(args.armature)
+    except DOMAIN_ERRORS as e:
+        print(f"error: {e}", file=sys.stderr)
+        return [{"rig": rig, "ok": False, "error": str(e)}]
+    entries = []
+    for take in takes:
+        entry = _retarget_one(args, arm, rig_file, rig_name, take, values, mapping, out_dir)
+        entries.append(entry)
+        if not entry["ok"] and args.fail_fast:
+            break
+    if any(e["ok"] for e in entries):
+        out = out_dir / args.output.format(rig=rig_name)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        bpy.ops.wm.save_as_mainfile(filepath=str(out.resolve()), copy=True)
+        for e in entries:
+            if e["ok"]:
+                e["output"] = str(out)
+        _say(args, f"saved {out}")
+    for e in entries:
+        e.setdefault("timings", {})["rig_total"] = round(time.perf_counter() - t_rig, 4)
+    return entries
+
+
+def _retarget_one(args, arm, rig_file: str, rig_name: str, take, values: dict, mapping: dict | None,
+                  out_dir: Path) -> dict:
+    """One take (capture.Take) onto the open rig with the options ``values`` (option_values): its report entry
+    (``ok`` False with the error on failure, an option out of range included)."""
+    from ..core.errors import InputError
+    from .retarget.options import make_solve_options
+    from .retarget.report import render_contact_sheet
+    from .retarget.take import retarget_take
+
+    entry = {"rig": rig_file, "armature": arm.name, "take": take.name, "ok": False}
+    try:
+        if take.problem:
+            raise InputError(take.problem)
+        res = retarget_take(arm, take.files, make_solve_options(values), mapping=mapping, action_name=take.name,
+                            report=lambda m: _say(args, m))
+        act = bpy.data.actions.get(res.action)
+        if act is not None:
+            act.use_fake_user = True  # every take's action survives the save
+        entry.update(res.summary(), ok=True)
+        _say(args, f"{rig_name} / {take.name}: {res.frames} frames, {res.keys} keys, "
+                   f"{res.dropped_samples} dropped, {res.clamped_frames} clamped, max effector error "
+                   f"{res.max_effector_error:.4f} m, key deviation {res.max_rig_deviation:.4f} m")
+        if args.contact_sheet:
+            png = out_dir / args.contact_sheet.format(rig=rig_name, take=take.name)
+            entry["contact_sheet"] = str(render_contact_sheet(bpy.context.scene, arm, str(png),
+                                                              report=lambda m: _say(args, m)))
+    except DOMAIN_ERRORS as e:
+        entry["error"] = str(e)
+        print(f"error: {rig_name} / {take.name}: {e}", file=sys.stderr)
+    except Exception as e:  # keep going with the other takes; the report says what broke
+        entry["error"] = f"unexpected {type(e).__name__}: {e}"
+        print(f"error: {rig_name} / {take.name}: {entry['error']}", file=sys.stderr)
+        if args.debug:
+            traceback.print_exc()
+    return entry
 
 
 # -- one process per take ------------------------------------------------------------------------------
@@ -322,15 +293,16 @@ def set_child_command(prefix) -> None:
     _state["child_command"] = list(prefix) if prefix else None
 
 
-def _child_argv(args, take: str, cap: dict, out_dir: Path, report: Path) -> list:
-    """The ``retarget`` arguments of one take's process (every option of this run but the take selection)."""
+def _child_argv(args, take: str, files, out_dir: Path, report: Path) -> list:
+    """The ``retarget`` arguments of one take's process (every option of this run but the take selection);
+    ``files`` is the take's capture.CaptureFiles."""
     a = ["retarget"]
     for rig in args.rig or []:
         a += ["--rig", str(Path(rig).resolve())]
     if args.armature:
         a += ["--armature", args.armature]
-    files = [cap["tracks3d"]] if cap.get("tracks3d") else [cap["calibration"], cap["tracks2d"]]
-    a += ["--take", *files, "--take-name", take]
+    paths = [files.tracks3d] if files.tracks3d else [files.calibration, files.tracks2d]
+    a += ["--take", *paths, "--take-name", take]
     if args.mapping:
         a += ["--mapping", str(Path(args.mapping).resolve())]
     for flag, value in (("--fps", args.fps), ("--error-bound", args.error_bound),
@@ -365,9 +337,9 @@ def _run_child(cmd: list, log: Path) -> tuple[int, str]:
     return code, "\n".join((errors or lines)[-5:])
 
 
-def run_parallel(args, takes: list, opts: dict, t_all: float) -> int:
-    """Every take in its own process (``--jobs`` at a time); one merged report. A failing take (an error, a
-    crash) is reported and the others go on."""
+def run_parallel(args, takes: list, values: dict, t_all: float) -> int:
+    """Every take (capture.Take) in its own process (``--jobs`` at a time); one merged report (``values``: the
+    options given, option_values). A failing take (an error, a crash) is reported and the others go on."""
     from concurrent.futures import ThreadPoolExecutor
 
     from .retarget.report import write_json
@@ -382,16 +354,18 @@ def run_parallel(args, takes: list, opts: dict, t_all: float) -> int:
     prefix = child_command()
     rigs = args.rig or [None]
 
-    def one(take, cap, problem):
-        if problem:
-            return [{"rig": r and str(Path(r).resolve()), "take": take, "ok": False, "error": problem} for r in rigs]
+    def one(tk):
+        take = tk.name
+        if tk.problem:
+            return [{"rig": r and str(Path(r).resolve()), "take": take, "ok": False, "error": tk.problem}
+                    for r in rigs]
         d = out_dir / take
         d.mkdir(parents=True, exist_ok=True)
         rep, log = d / "report.json", d / "log.txt"
         if rep.exists():
             rep.unlink()
         t = time.perf_counter()
-        cmd = prefix + _child_argv(args, take, cap, d, rep)
+        cmd = prefix + _child_argv(args, take, tk.files, d, rep)
         code, tail = _run_child(cmd, log)
         try:
             entries = json.loads(rep.read_text(encoding="utf-8"))["results"]
@@ -407,20 +381,20 @@ def run_parallel(args, takes: list, opts: dict, t_all: float) -> int:
         return entries
 
     with ThreadPoolExecutor(max_workers=jobs) as pool:
-        futures = [pool.submit(one, *t) for t in takes]
+        futures = [pool.submit(one, t) for t in takes]
         entries = []
-        for (take, _, _), fut in zip(takes, futures):
+        for t, fut in zip(takes, futures):
             got = fut.result()
             for e in got:
+                rig = Path(str(e.get("rig") or "")).stem
                 if e.get("ok"):
-                    _say(args, f"{take} / {Path(str(e.get('rig') or '')).stem}: {e.get('frames')} frames, "
-                               f"{e.get('keys')} keys -> {e.get('output')}")
+                    _say(args, f"{t.name} / {rig}: {e.get('frames')} frames, {e.get('keys')} keys -> {e.get('output')}")
                 else:
-                    print(f"error: {take} / {Path(str(e.get('rig') or '')).stem}: {e.get('error')}", file=sys.stderr)
+                    print(f"error: {t.name} / {rig}: {e.get('error')}", file=sys.stderr)
             entries += got
     failed = sum(1 for e in entries if not e.get("ok"))
     if args.report:
-        write_json(args.report, {"format": "effector_retarget.batch_report", "version": 1, "options": opts,
+        write_json(args.report, {"format": "effector_retarget.batch_report", "version": 1, "options": values,
                                  "mapping_file": args.mapping, "jobs": jobs, "processes": len(takes),
                                  "results": entries, "failed": failed,
                                  "seconds": round(time.perf_counter() - t_all, 4)})
@@ -458,7 +432,7 @@ def run_merge(args) -> int:
 
 def run_detect(args) -> int:
     from .retarget import bonemap
-    from .retarget.take import detect
+    from .retarget.mapping import detect
 
     rigs = args.rig or [None]
     if args.out and len(rigs) > 1:
@@ -482,8 +456,6 @@ def main(argv: list[str] | None = None, child_command: list | None = None) -> in
 
     ``child_command``: the command prefix that starts this same entry point (for ``--jobs``; see child_command).
     """
-    from .retarget.take import domain_errors
-
     if child_command is not None:
         set_child_command(child_command)
 
@@ -498,7 +470,7 @@ def main(argv: list[str] | None = None, child_command: list | None = None) -> in
         return 2
     try:
         return int(args.func(args) or 0)
-    except domain_errors() as e:
+    except DOMAIN_ERRORS as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except Exception as e:

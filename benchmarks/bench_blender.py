@@ -12,7 +12,7 @@ What is measured (details in benchmarks/README_blender.md):
 * The take: ``core.sample.write_sample`` (make_motion + fit_rig + project_capture: 2 cameras, 1 px noise,
   2 % outliers up to 40 px, 3 % dropouts, three 0.3 s gaps in camera 2), written as calibration.toml +
   tracks2d.csv like a user's capture; the ground truth is ``make_motion`` of the same seed.
-* Ours: ``addon.workflow.retarget_take`` (what the Retarget button and the batch CLI run): read the files,
+* Ours: ``addon.retarget.take.retarget_take`` (what the Retarget button and the batch CLI run): read the files,
   measure the rig, solve, write the action (and verify it). Timed from the call to its return; Blender start-up
   and opening the .blend are not counted.
 * Baseline: read the same files, plain per-frame DLT of the undistorted 2-D points (no outlier handling, no
@@ -109,9 +109,10 @@ class Take:
     seconds: float
 
     @property
-    def capture(self) -> dict:
-        return {"calibration": str(self.paths["calibration"]), "tracks2d": str(self.paths["tracks2d"]),
-                "tracks3d": None}
+    def capture(self):
+        """The take's files as the add-on takes them (addon.retarget.capture.CaptureFiles)."""
+        return ext("addon.retarget.capture").CaptureFiles(calibration=str(self.paths["calibration"]),
+                                                          tracks2d=str(self.paths["tracks2d"]))
 
 
 def write_take(out_dir, seconds: float, fps: float = FPS, seed: int = SEED) -> Take:
@@ -150,7 +151,7 @@ def effector_mapping(arm, mapping: dict) -> dict:
     """Bones whose evaluated positions are the effectors: the deform bones on Rigify's generated rig (the
     character's skin follows them in FK and in IK mode), else the retarget mapping itself."""
     if "DEF-spine.006" in arm.data.bones:
-        parents, _ = ext("addon.retarget.take").rig_bones(arm)
+        parents, _ = ext("addon.retarget.mapping").rig_bones(arm)
         return dict(ext("addon.retarget.bonemap").preset_mapping("rigify_def", parents).mapping)
     return dict(mapping)
 
@@ -333,11 +334,11 @@ def make_empties(frames, points_world: np.ndarray, name: str = "Baseline capture
 
     col = bpy.data.collections.new(name)
     bpy.context.scene.collection.children.link(col)
-    fc = ext("addon.common.fcurves")
+    fc = ext("addon.common.anim")
     empties = {}
     for j, e in enumerate(ext("core.names").EFFECTORS):
         ob = _empty(f"BL.{e}", col)
-        fc.key_vector(fc.new_action(ob, f"BL.{e}"), "location", frames, points_world[:, j], "LINEAR",
+        fc.key_vector(fc.ActionWriter(ob, f"BL.{e}"), "location", frames, points_world[:, j], "LINEAR",
                       group="Object Transforms")
         empties[e] = ob
     return empties
@@ -423,8 +424,7 @@ def run_baseline(rig: str, take: Take, ref: Reference, mapping: dict, *, filtere
         timings[name] = round(t - t0, 4)
         t0 = t
 
-    cap = ext("core.pipeline").load_capture(calibration=take.capture["calibration"],
-                                            tracks2d=take.capture["tracks2d"])
+    cap = ext("core.pipeline").load_capture(calibration=take.capture.calibration, tracks2d=take.capture.tracks2d)
     lap("load")
     raw = plain_dlt_undistorted(cap.cameras, cap.tracks2d)
     if filtered:
@@ -537,7 +537,7 @@ def hour_child(take_dir: str, rig: str, method: str = "ours") -> dict:
     take = Take({"calibration": Path(take_dir) / "calibration.toml", "tracks2d": Path(take_dir) / "tracks2d.csv"},
                 None, FPS, 0.0)
     if method == "baseline":
-        mapping = ext("addon.retarget.take").detect(arm).mapping
+        mapping = ext("addon.retarget.mapping").detect(arm).mapping
         meas = ext("addon.retarget.measure").measure_rig(arm, mapping, compute_rest_channels=False)
         ref = Reference(np.eye(4), 1.0, np.asarray(meas.model_to_world), np.asarray(meas.origin))
         res = run_baseline(rig, take, ref, mapping, evaluate=False, reopen=False)

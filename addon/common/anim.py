@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""A new action on an object and bulk Bezier keys on its F-curves, on every Blender 4.2+ action API (feature-detected).
+"""A new action on an object and bulk keys on its F-curves, on every Blender 4.2+ action API (feature-detected).
 
 * 4.2/4.3: legacy actions, ``action.fcurves.new(data_path, index=, action_group=)``.
 * 4.4/4.5: slotted actions; a slot is made and assigned, the first F-curve comes from
@@ -7,7 +7,9 @@
   ``bpy_extras.anim_utils.action_get_channelbag_for_slot``; groups through the channel bag.
 * 5.0+: ``action.fcurves``/``action.groups`` are gone; ``anim_utils.action_ensure_channelbag_for_slot`` and
   ``channelbag.fcurves.new(..., group_name=)``.
-Nothing here compares version numbers: each branch looks the API up first.
+Nothing here compares version numbers: each branch looks the API up first (docs/blender_notes.md). Keys are
+written in bulk (``keyframe_points.add`` + ``foreach_set``): Bezier keys with explicit handles (the retarget),
+linear or constant keys (the imported empties and diagnostics).
 """
 
 from __future__ import annotations
@@ -175,3 +177,52 @@ def evaluate(fcurve, frames: np.ndarray) -> np.ndarray:
     """``fcurve.evaluate`` at each frame, shape (n,)."""
     ev = fcurve.evaluate
     return np.fromiter((ev(f) for f in np.asarray(frames, dtype=np.float64).tolist()), np.float64, len(frames))
+
+
+def write_keys(fcurve, frames: np.ndarray, values: np.ndarray, interpolation: str = "LINEAR") -> int:
+    """Replace the keys of ``fcurve`` by ``(frames[i], values[i])`` in one bulk write; NaN values are skipped.
+
+    Parameters
+    ----------
+    frames : array, shape (n,), frame numbers
+    values : array, shape (n,)
+    interpolation : Keyframe interpolation identifier ('LINEAR', 'CONSTANT', 'BEZIER')
+
+    Returns
+    -------
+    int, the number of keys written
+    """
+    f = np.asarray(frames, dtype=np.float64).ravel()
+    v = np.asarray(values, dtype=np.float64).ravel()
+    ok = np.isfinite(v) & np.isfinite(f)
+    f, v = f[ok], v[ok]
+    kp = fcurve.keyframe_points
+    if len(kp):
+        kp.clear()
+    n = int(f.size)
+    if n == 0:
+        return 0
+    kp.add(n)
+    co = np.empty(2 * n, dtype=np.float32)
+    co[0::2] = f
+    co[1::2] = v
+    kp.foreach_set("co", co)
+    kp.foreach_set("handle_left", co)
+    kp.foreach_set("handle_right", co)
+    kp.foreach_set("interpolation", np.full(n, keyframe_enum("interpolation", interpolation), dtype=np.int32))
+    vector = np.full(n, keyframe_enum("handle_left_type", "VECTOR"), dtype=np.int32)
+    kp.foreach_set("handle_left_type", vector)
+    kp.foreach_set("handle_right_type", vector)
+    fcurve.update()
+    return n
+
+
+def key_vector(writer: ActionWriter, data_path: str, frames: np.ndarray, values: np.ndarray,
+               interpolation: str = "LINEAR", group: str = "Channels") -> int:
+    """Key every component of a vector property (``values`` shape (n, k)) through ``writer`` in bulk; returns
+    the keys written."""
+    vals = np.asarray(values, dtype=np.float64)
+    if vals.ndim == 1:
+        vals = vals[:, None]
+    return sum(write_keys(writer.fcurve(data_path, i, group), frames, vals[:, i], interpolation)
+               for i in range(vals.shape[1]))

@@ -85,6 +85,58 @@ PRESET_PREFIX = {"mixamo": re.compile(r"^(?:[A-Za-z0-9_ ]*[:|]|mixamorig\d*_)?$"
 ``mixamorig1:``, none, or ``mixamorig_`` after an exporter replaced the colon)."""
 
 
+@dataclass(frozen=True)
+class PoseSwitch:
+    """A rig family's mode switch: a float custom property on pose bones that must be at least ``minimum`` for
+    keys on the family's controls to move the rig. It applies when a mapped limb bone (upper arm, forearm,
+    thigh or shin role) ends with one of ``bone_suffixes``; ``message`` takes ``{bones}``, the switches that
+    are below the minimum."""
+
+    prop: str
+    minimum: float
+    bone_suffixes: tuple
+    message: str
+
+
+PRESET_SWITCHES = {
+    "rigify_fk": PoseSwitch(
+        "IK_FK", 0.5, ("_fk.L", "_fk.R"),
+        "Rigify limbs are in IK mode (IK_FK < 0.5 on {bones}): the keys on the FK controls will not move the rig "
+        "until you set IK_FK to 1 (FK) on those bones"),
+}
+"""Mode switches of the presets' rig families (preset -> PoseSwitch): Rigify's limbs follow their FK controls
+only with IK_FK = 1, so a rig left in IK mode is warned about (switch_warnings)."""
+
+SWITCH_PROPS = tuple(sorted({sw.prop for sw in PRESET_SWITCHES.values()}))
+"""The pose-bone custom properties switch_warnings reads."""
+
+
+def switch_warnings(mapping: dict, values: dict) -> list:
+    """Warnings for the rig-family switches that keep the mapped bones' keys from moving the rig.
+
+    Parameters
+    ----------
+    mapping : dict of str -> str
+        role -> bone.
+    values : dict of str -> dict of str -> float
+        Pose bone -> {switch property (SWITCH_PROPS): value} for the bones that have one.
+
+    Returns
+    -------
+    list of str, one warning per switch whose family's controls are mapped and that is below its minimum
+    (naming those bones, sorted).
+    """
+    keyed = [mapping.get(c[i]) or "" for c in CHAINS for i in (0, 1)]
+    out = []
+    for sw in PRESET_SWITCHES.values():
+        if not any(b.endswith(sw.bone_suffixes) for b in keyed):
+            continue
+        low = sorted(b for b, props in values.items() if sw.prop in props and props[sw.prop] < sw.minimum)
+        if low:
+            out.append(sw.message.format(bones=", ".join(low)))
+    return out
+
+
 @dataclass
 class Detection:
     """The result of matching a rig's bones to the roles.

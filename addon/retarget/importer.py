@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Build a capture in the scene: Blender cameras from the calibration, animated effector empties, diagnostics."""
+"""Import a capture into the scene: Blender cameras from the calibration, animated effector empties, diagnostics."""
 
 from __future__ import annotations
 
@@ -7,17 +7,15 @@ from dataclasses import dataclass, field
 
 import bpy
 import numpy as np
-from mathutils import Matrix
 
 from ...core.names import EFFECTORS, LIMBS
-from ..common import fcurves
-
-SENSOR_MM = 36.0
-"""Sensor size (mm) along the fitted image side; the lens follows from it and the focal length in pixels."""
-
-# OpenCV camera axes (x right, y down, z forward) -> Blender camera axes (x right, y up, looking along -z):
-# a 180 degree turn about x.
-CV_TO_BLENDER_CAMERA = np.diag([1.0, -1.0, -1.0, 1.0])
+from ..common import anim
+from ..common.cameras import add_camera, set_scene_camera
+from ..common.progress import sub_range
+from ..common.transaction import all_or_nothing
+from .capture import CaptureFiles, read_capture
+from .diagnostics import clamped_mask, dropped_mask
+from .options import checked_options
 
 MARKER_PREFIX = "ER "
 MAX_MARKERS = 200
@@ -36,65 +34,6 @@ class ImportResult:
     frames: tuple = (0, 0)
 
 
-def camera_matrix_world(cam) -> np.ndarray:
-    """4x4 world matrix of the Blender camera that sees what the OpenCV camera ``cam`` sees."""
-    return cam.cam2world @ CV_TO_BLENDER_CAMERA
-
-
-def camera_intrinsics(cam, sensor_mm: float = SENSOR_MM) -> dict:
-    """Blender camera settings from K and the image size (no distortion: Blender cameras have none).
-
-    The sensor is fitted to the longer image side; ``lens = f_px * sensor / side_px``. Blender's shift is in
-    units of the fitted side: ``shift_x = (w/2 - cx) / side``, ``shift_y = (cy - h/2) / side`` (image y is down).
-    Non-square pixels (fx != fy) become the scene's pixel aspect.
-    """
-    w, h = cam.size
-    fx, fy = float(cam.K[0, 0]), float(cam.K[1, 1])
-    cx, cy = float(cam.K[0, 2]), float(cam.K[1, 2])
-    horizontal = w * fx >= h * fy  # the longer side once pixels are square
-    if horizontal:
-        side, lens, fit = float(w), fx * sensor_mm / w, "HORIZONTAL"
-        shift_x, shift_y = (w / 2 - cx) / w, (cy - h / 2) / w * (fx / fy)
-    else:
-        side, lens, fit = float(h), fy * sensor_mm / h, "VERTICAL"
-        shift_x, shift_y = (w / 2 - cx) / h * (fy / fx), (cy - h / 2) / h
-    ratio = fx / fy  # pixel height / pixel width
-    aspect = (1.0, ratio) if ratio >= 1.0 else (1.0 / ratio, 1.0)
-    del side
-    return {"sensor_fit": fit, "sensor_width": sensor_mm, "sensor_height": sensor_mm, "lens": lens,
-            "shift_x": shift_x, "shift_y": shift_y, "pixel_aspect": aspect, "size": (int(w), int(h))}
-
-
-def add_camera(collection, cam, name: str):
-    """A Blender camera object in ``collection`` matching the calibrated camera ``cam``."""
-    data = bpy.data.cameras.new(name)
-    p = camera_intrinsics(cam)
-    data.sensor_fit = p["sensor_fit"]
-    data.sensor_width = p["sensor_width"]
-    data.sensor_height = p["sensor_height"]
-    data.lens = p["lens"]
-    data.shift_x = p["shift_x"]
-    data.shift_y = p["shift_y"]
-    data.clip_start = 0.01
-    data.clip_end = 1000.0
-    obj = bpy.data.objects.new(name, data)
-    obj.matrix_world = Matrix(camera_matrix_world(cam).tolist())
-    obj["er_image_size"] = list(p["size"])
-    obj["er_pixel_aspect"] = list(p["pixel_aspect"])
-    collection.objects.link(obj)
-    return obj
-
-
-def set_scene_camera(scene, cam_obj) -> None:
-    """Make ``cam_obj`` the scene camera and set the render size and pixel aspect it was calibrated for."""
-    scene.camera = cam_obj
-    w, h = cam_obj["er_image_size"]
-    ax, ay = cam_obj["er_pixel_aspect"]
-    r = scene.render
-    r.resolution_x, r.resolution_y, r.resolution_percentage = int(w), int(h), 100
-    r.pixel_aspect_x, r.pixel_aspect_y = float(ax), float(ay)
-
-
 def _empty(collection, name: str, display: str, size: float):
     obj = bpy.data.objects.new(name, None)
     obj.empty_display_type = display
@@ -108,8 +47,8 @@ def _animate_point(obj, frames: np.ndarray, points: np.ndarray, interpolation: s
     ok = np.all(np.isfinite(points), axis=1)
     if ok.any():
         obj.location = points[np.argmax(ok)].tolist()
-    writer = fcurves.new_action(obj, f"{obj.name}Action")
-    return fcurves.key_vector(writer, "location", frames[ok], points[ok], interpolation, group="Location")
+    writer = anim.ActionWriter(obj, f"{obj.name}Action")
+    return anim.key_vector(writer, "location", frames[ok], points[ok], interpolation, group="Location")
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -122,11 +61,9 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
 def _diagnostics(scene, collection, name: str, motion, markers: bool) -> tuple[str, int]:
     """An empty whose custom properties ``dropped``/``clamped`` are per-frame counts (constant curves), and a
     timeline marker at the start of every run of frames with a dropped effector or a clamped limb
-    (workflow.dropped_mask / clamped_mask: never-seen samples and resolved ambiguities do not count)."""
+    (diagnostics.dropped_mask / clamped_mask: never-seen samples and resolved ambiguities do not count)."""
     frames = np.asarray(motion.frames)
     F = frames.size
-    from .take import clamped_mask, dropped_mask
-
     removed = dropped_mask(motion.diagnostics.get("removed"), F)
     clamped = clamped_mask(motion.diagnostics.get("clamped"), F)
     obj = _empty(collection, f"{name}.Diagnostics", "CUBE", 0.02)
@@ -137,9 +74,9 @@ def _diagnostics(scene, collection, name: str, motion, markers: bool) -> tuple[s
     ui.update(description="Effectors removed at this frame (large error or out of reach)", min=0, max=5)
     ui = obj.id_properties_ui("clamped")
     ui.update(description="Limbs whose joint limits clamped the IK at this frame", min=0, max=4)
-    writer = fcurves.new_action(obj, f"{obj.name}Action")
+    writer = anim.ActionWriter(obj, f"{obj.name}Action")
     for prop, counts in (("dropped", removed.sum(1)), ("clamped", clamped.sum(1))):
-        fcurves.write_keys(writer.fcurve(f'["{prop}"]', 0, "Diagnostics"), frames, counts.astype(np.float64),
+        anim.write_keys(writer.fcurve(f'["{prop}"]', 0, "Diagnostics"), frames, counts.astype(np.float64),
                            "CONSTANT")
     n = 0
     if markers:
@@ -200,4 +137,39 @@ def build_capture(scene, motion, cameras=None, *, name: str = "Capture", raw: bo
     res.frames = (int(frames[0]), int(frames[-1])) if frames.size else (0, 0)
     report(f"imported {len(res.cameras)} camera(s), {frames.size} frames into collection '{col.name}'"
            + (f", {res.markers} marker(s)" if res.markers else ""))
+    return res
+
+
+def import_body(armature_obj=None, height: float = 1.75, report=print):
+    """The body the imported targets are filtered for: the armature's measured body when it has a usable
+    mapping, else the default body of ``height`` metres."""
+    from ...core.body import default_body
+    from .mapping import resolve_mapping
+    from .measure import measure_rig
+
+    if armature_obj is not None:
+        used, _, _ = resolve_mapping(armature_obj, report=report)
+        return measure_rig(armature_obj, used).body
+    return default_body(height)
+
+
+def import_capture(scene, capture: CaptureFiles, options=None, *, armature_obj=None, height: float = 1.75,
+                   name: str | None = None, raw: bool = True, markers: bool = True, progress=None,
+                   report=print) -> ImportResult:
+    """Read, solve and build a capture in ``scene`` (build_capture); nothing changes when it raises.
+
+    ``options`` is a core.pipeline.SolveOptions (None = the defaults; its ``fps`` is the rate when the files
+    carry none); ``name`` defaults to the tracks file's stem.
+    """
+    from ...core.pipeline import solve
+
+    prog = progress or (lambda f: None)
+    opts = checked_options(options)
+    body = import_body(armature_obj, height, report=report)
+    cap = read_capture(capture, fps=opts.fps)
+    prog(0.1)
+    motion = solve(cap, body, opts, progress=sub_range(prog, 0.1, 0.9))
+    with all_or_nothing(scene):
+        res = build_capture(scene, motion, name=name or capture.stem(), raw=raw, markers=markers, report=report)
+    prog(1.0)
     return res

@@ -15,11 +15,14 @@ import math
 import time
 from dataclasses import dataclass, field
 
+import bpy
 import numpy as np
 
 from ...core.errors import InputError
 from ...core.kinematics import BEND_SIGN, forward_kinematics
 from ...core.names import EFFECTORS, LIMBS
+from ..common import anim
+from . import bonemap
 from . import rigmath as rm
 from .bonemap import CHAINS
 
@@ -282,15 +285,39 @@ def retarget(armature_obj, motion, mapping: dict, measurement=None, *, action_na
     RetargetError, addon.measure.RigError, core.errors.InputError
         Nothing in the file is changed when one is raised.
     """
-    import bpy
-
-    tick = time.perf_counter
-    t_start = tick()
+    t_start = time.perf_counter()
 
     def prog(x: float) -> None:
         if progress is not None:
             progress(min(1.0, max(0.0, float(x))))
 
+    _check_arguments(armature_obj, rotation_mode, tolerance_mm)
+    frames, keys = _check_motion(motion)
+    rig = _read_rig(armature_obj, mapping)
+    measurement = _measured(armature_obj, mapping, measurement)
+    modes = _rotation_modes(armature_obj, rig, rotation_mode)
+    warnings = _rig_warnings(armature_obj, rig, mapping)
+    frame = rm.ModelFrame(np.array(armature_obj.matrix_world), measurement.model_to_world, measurement.origin)
+    warnings += _frame_warnings(armature_obj, frame, measurement.body, getattr(motion, "body", None))
+    prog(0.05)
+    plan = _plan(armature_obj, rig, motion.spline, frames, keys, frame, measurement, modes, tolerance_mm,
+                 max_refinements, warnings, prog)
+    t_compute = time.perf_counter()
+    writer, n_keys, t_write, dev = _write_and_verify(armature_obj, plan, rig, modes, action_name, verify, prog)
+    t_end = time.perf_counter()
+    prog(1.0)
+    res = _result(armature_obj, writer, n_keys, plan, dev, warnings,
+                  {"compute": t_compute - t_start, "write": t_write - t_compute, "verify": t_end - t_write,
+                   "total": t_end - t_start})
+    for w in warnings:
+        report(f"warning: {w}")
+    report(res.summary())
+    return res
+
+
+# -- checks and warnings, before anything is computed ---------------------------------------------------
+
+def _check_arguments(armature_obj, rotation_mode: str | None, tolerance_mm) -> None:
     if armature_obj is None or getattr(armature_obj, "type", None) != "ARMATURE":
         raise RetargetError(f"'{getattr(armature_obj, 'name', armature_obj)}' is not an armature object")
     if rotation_mode is not None and rotation_mode not in ROTATION_MODES:
@@ -298,14 +325,20 @@ def retarget(armature_obj, motion, mapping: dict, measurement=None, *, action_na
                             f"got {rotation_mode!r}")
     if not (isinstance(tolerance_mm, (int, float)) and math.isfinite(tolerance_mm) and tolerance_mm > 0):
         raise RetargetError(f"tolerance_mm must be a positive number, got {tolerance_mm!r}")
-    frames, keys = _check_motion(motion)
-    rig = _read_rig(armature_obj, mapping)
+
+
+def _measured(armature_obj, mapping: dict, measurement):
+    """The measurement to use (measured at rest when None); the depsgraph is updated either way."""
     if measurement is None:
         from .measure import measure_rig
 
-        measurement = measure_rig(armature_obj, mapping, compute_rest_channels=False)
-    else:
-        bpy.context.view_layer.update()
+        return measure_rig(armature_obj, mapping, compute_rest_channels=False)
+    bpy.context.view_layer.update()
+    return measurement
+
+
+def _rotation_modes(armature_obj, rig: dict, rotation_mode: str | None) -> dict:
+    """bone -> the rotation mode its keys are written in (the bone's own unless ``rotation_mode``)."""
     pose = armature_obj.pose
     modes = {}
     for limb in rig["limbs"]:
@@ -317,42 +350,87 @@ def retarget(armature_obj, motion, mapping: dict, measurement=None, *, action_na
                                     "pass rotation_mode='QUATERNION' (or set the bone to Quaternion or an Euler "
                                     "order)")
             modes[name] = mode
-    warnings: list = []
+    return modes
+
+
+def _rig_warnings(armature_obj, rig: dict, mapping: dict) -> list:
+    """Active constraints on the held bones, and the rig family's mode switches (bonemap.switch_warnings: the
+    presets know their rigs, e.g. Rigify limbs left in IK mode)."""
+    pose = armature_obj.pose
+    warnings = []
     for name in sorted(rig["hold"]):
         cons = [c.name for c in pose.bones[name].constraints if not c.mute and c.influence > 0]
         if cons:
             warnings.append(f"bone '{name}' has active constraints ({', '.join(cons)}): they act on top of the "
                             "keys, so the rig may not follow the motion; map deform bones without constraints "
                             "or mute them")
-    ik_mode = sorted(pb.name for pb in pose.bones
-                     if isinstance(pb.get("IK_FK"), float) and pb["IK_FK"] < 0.5)
-    if ik_mode and any(limb[role].endswith(("_fk.L", "_fk.R")) for limb in rig["limbs"]
-                       for role in ("proximal", "distal")):
-        warnings.append(f"Rigify limbs are in IK mode (IK_FK < 0.5 on {', '.join(ik_mode)}): the keys on the FK "
-                        "controls will not move the rig until you set IK_FK to 1 (FK) on those bones")
-    frame = rm.ModelFrame(np.array(armature_obj.matrix_world), measurement.model_to_world, measurement.origin)
+    values = {}
+    for pb in pose.bones:
+        found = {k: pb.get(k) for k in bonemap.SWITCH_PROPS}
+        found = {k: v for k, v in found.items() if isinstance(v, float)}
+        if found:
+            values[pb.name] = found
+    return warnings + bonemap.switch_warnings(mapping, values)
+
+
+def _frame_warnings(armature_obj, frame: rm.ModelFrame, body, motion_body) -> list:
+    """A non-uniform object scale; a motion solved for another body than the measured one."""
+    warnings = []
     if frame.scale_anisotropy > 1e-4:
         warnings.append(f"armature '{armature_obj.name}' has a non-uniform object scale: bone rotations cannot "
                         "keep world segment lengths; apply the scale (Ctrl A) for an exact result")
-    body = measurement.body
-    mbody = getattr(motion, "body", None)
-    if mbody is not None:
-        a, b = np.array(list(mbody.lengths.values())), np.array([body.lengths[k] for k in mbody.lengths])
+    if motion_body is not None:
+        a = np.array(list(motion_body.lengths.values()))
+        b = np.array([body.lengths[k] for k in motion_body.lengths])
         if np.max(np.abs(a - b) / b) > 0.01:
             warnings.append("the motion was solved for a body other than this rig's; the rig follows its own "
                             "proportions (FK with the measured body), not the capture's targets")
-    prog(0.05)
+    return warnings
 
-    # -- every value, before anything is created ---------------------------------------------------
-    spline = motion.spline
-    ch = spline(frames)
-    fk = forward_kinematics(ch, body)
+
+# -- every value, before anything is created ---------------------------------------------------------
+
+@dataclass
+class _Plan:
+    """The action to write and the deviation it is predicted to have.
+
+    ``eff_w`` (F, 5, 3): the character's FK effectors in world; ``head_a`` (3,): the rest Head effector in
+    armature space; ``pred`` (F, 5): predicted deviation, metres; ``added``: keys added per limb.
+    """
+
+    frame: rm.ModelFrame
+    frames: np.ndarray
+    keys: np.ndarray
+    eff_w: np.ndarray
+    head_a: np.ndarray
+    curves: list
+    pred: np.ndarray
+    added: dict
+    solvers: dict
+
+
+def _plan(armature_obj, rig: dict, spline, frames, keys, frame, measurement, modes: dict, tolerance_mm: float,
+          max_refinements: int, warnings: list, prog) -> _Plan:
+    fk = forward_kinematics(spline(frames), measurement.body)
     eff_w = frame.model_to_world_points(fk["effectors"])
     mid_w = frame.model_to_world_points(fk["mids"])
+    head_a, delta_f, root_curves, head_dev = _plan_root(rig, spline, frames, keys, frame, measurement, eff_w)
+    pred = np.zeros((len(frames), 5))
+    pred[:, 0] = head_dev
+    plan = _Plan(frame, frames, keys, eff_w, head_a, root_curves, pred, {}, {})
+    for i, limb in enumerate(rig["limbs"]):
+        _plan_limb_keys(plan, i, limb, spline, delta_f, mid_w, modes, tolerance_mm, max_refinements, warnings)
+        prog(0.05 + 0.45 * (i + 1) / 4)
+    plan.curves += _hold_curves(armature_obj.pose, rig, keys, {(c.bone, c.prop) for c in plan.curves})
+    return plan
+
+
+def _plan_root(rig: dict, spline, frames, keys, frame: rm.ModelFrame, measurement, eff_w):
+    """The root's location keys (exact: linear in HeadX/Y/Z), the rest head in armature space, the root's
+    displacement at every frame (armature space) and the Head effector's predicted deviation."""
     head_rest_w = np.asarray(measurement.joints["Head"], dtype=np.float64)
     head_rest_m = (head_rest_w - frame.origin) @ frame.model_to_world
     root = rig["root_rest"]
-    g = frame.model_to_armature
 
     def root_loc(h_m, vector=False):
         d_w = (h_m - (0.0 if vector else head_rest_m)) @ frame.model_to_world.T
@@ -362,34 +440,40 @@ def retarget(armature_obj, motion, mapping: dict, measurement=None, *, action_na
     loc_s = root_loc(spline(keys, nu=1)[:, :3], vector=True)
     delta_f = root.delta(rm.hermite_eval(keys, loc_k, loc_s, frames))
     head_a = frame.world_to_armature(head_rest_w)
-    pred = np.zeros((len(frames), 5))
-    pred[:, 0] = np.linalg.norm(frame.armature_to_world(head_a + delta_f) - eff_w[:, 0], axis=1)
+    head_dev = np.linalg.norm(frame.armature_to_world(head_a + delta_f) - eff_w[:, 0], axis=1)
     curves = [_Curve(rig["root"], "location", i, keys, loc_k[:, i], loc_s[:, i]) for i in range(3)]
-    added, solvers = {}, {}
-    tol_m = tolerance_mm * 1e-3
-    for i, limb in enumerate(rig["limbs"]):
-        solver = rm.LimbSolver(limb["rest"], g, limb["name"])
-        solvers[limb["name"]] = solver
-        if abs(solver.out_of_plane) > 1.0:
-            warnings.append(f"{limb['name']}: the rest pose bends out of the model's limb plane by "
-                            f"{solver.out_of_plane:.1f} deg; the distal bone is aimed exactly, its twist follows "
-                            "the model")
-        bm = (modes[limb["proximal"]], modes[limb["distal"]])
-        tk, chans, _, nbad = _plan_limb(limb, solver, spline, 3 + 3 * i, keys, frames, delta_f, frame,
-                                        mid_w[:, i], eff_w[:, i + 1], bm, tol_m, max_refinements)
-        added[limb["name"]] = int(len(tk) - len(keys))
-        if nbad:
-            warnings.append(f"{limb['name']}: {nbad} key interval(s) still exceed {tolerance_mm:g} mm after "
-                            f"{max_refinements} rounds of added keys")
-        for bone, mode, (v, s) in zip((limb["proximal"], limb["distal"]), bm, chans):
-            prop = _rotation_prop(mode)
-            curves += [_Curve(bone, prop, j, tk, v[:, j], s[:, j]) for j in range(v.shape[1])]
-        limb["keys"], limb["chans"], limb["modes"] = tk, chans, bm
-        mats = [_matrices(rm.hermite_eval(tk, v, s, frames), m) for (v, s), m in zip(chans, bm)]
-        _, end = solver.positions(mats[0], mats[1], delta_f)
-        pred[:, i + 1] = np.linalg.norm(frame.armature_to_world(end) - eff_w[:, i + 1], axis=1)
-        prog(0.05 + 0.45 * (i + 1) / 4)
-    animated = {(c.bone, c.prop) for c in curves}
+    return head_a, delta_f, curves, head_dev
+
+
+def _plan_limb_keys(plan: _Plan, i: int, limb: dict, spline, delta_f, mid_w, modes: dict, tolerance_mm: float,
+                    max_refinements: int, warnings: list) -> None:
+    """Limb ``i``'s rotation keys (_plan_limb) into ``plan``: curves, added keys, predicted hand/foot deviation."""
+    solver = rm.LimbSolver(limb["rest"], plan.frame.model_to_armature, limb["name"])
+    plan.solvers[limb["name"]] = solver
+    if abs(solver.out_of_plane) > 1.0:
+        warnings.append(f"{limb['name']}: the rest pose bends out of the model's limb plane by "
+                        f"{solver.out_of_plane:.1f} deg; the distal bone is aimed exactly, its twist follows "
+                        "the model")
+    bm = (modes[limb["proximal"]], modes[limb["distal"]])
+    tk, chans, _, nbad = _plan_limb(limb, solver, spline, 3 + 3 * i, plan.keys, plan.frames, delta_f, plan.frame,
+                                    mid_w[:, i], plan.eff_w[:, i + 1], bm, tolerance_mm * 1e-3, max_refinements)
+    plan.added[limb["name"]] = int(len(tk) - len(plan.keys))
+    if nbad:
+        warnings.append(f"{limb['name']}: {nbad} key interval(s) still exceed {tolerance_mm:g} mm after "
+                        f"{max_refinements} rounds of added keys")
+    for bone, mode, (v, s) in zip((limb["proximal"], limb["distal"]), bm, chans):
+        prop = _rotation_prop(mode)
+        plan.curves += [_Curve(bone, prop, j, tk, v[:, j], s[:, j]) for j in range(v.shape[1])]
+    limb["keys"], limb["chans"], limb["modes"] = tk, chans, bm
+    mats = [_matrices(rm.hermite_eval(tk, v, s, plan.frames), m) for (v, s), m in zip(chans, bm)]
+    _, end = solver.positions(mats[0], mats[1], delta_f)
+    plan.pred[:, i + 1] = np.linalg.norm(plan.frame.armature_to_world(end) - plan.eff_w[:, i + 1], axis=1)
+
+
+def _hold_curves(pose, rig: dict, keys, animated: set) -> list:
+    """One constant key at the rest value for every held channel that is not animated (the trunk, the head
+    path, the limb bones' locations)."""
+    curves = []
     for bone, with_rot in rig["hold"].items():
         props = ["location"]
         if with_rot:
@@ -398,67 +482,80 @@ def retarget(armature_obj, motion, mapping: dict, measurement=None, *, action_na
             if (bone, prop) in animated:
                 continue
             curves += [_Curve(bone, prop, j, keys[:1], np.array([v])) for j, v in enumerate(_identity(prop))]
-    t_compute = tick()
+    return curves
 
-    # -- write (undone on any failure) ---------------------------------------------------------------
-    from ..common import anim
 
+# -- write, verify (undone on any failure) ------------------------------------------------------------
+
+def _write_and_verify(armature_obj, plan: _Plan, rig: dict, modes: dict, action_name: str | None, verify: bool,
+                      prog):
+    """Set the limb bones' rotation modes, write the action, evaluate it; on any failure put everything back.
+
+    Returns ``(writer, keys written, time written, deviation (F, 5) metres)``.
+    """
+    pose = armature_obj.pose
     old_modes = {n: pose.bones[n].rotation_mode for n in modes}
     writer = None
-    n_keys = 0
     try:
         for n, m in modes.items():
             pose.bones[n].rotation_mode = m
         writer = anim.ActionWriter(armature_obj, action_name or f"{armature_obj.name}_retarget")
-        fcs = {}
-        for c in curves:
-            path = f'pose.bones["{bpy.utils.escape_identifier(c.bone)}"].{c.prop}'
-            fc = writer.fcurve(path, c.index, c.bone)
-            if c.slopes is None:
-                n_keys += anim.write_constant(fc, float(c.times[0]), float(c.values[0]))
-            else:
-                left, right = rm.bezier_handles(c.times, c.values, c.slopes)
-                n_keys += anim.write_bezier(fc, c.times, c.values, left, right)
-            fcs[(c.bone, c.prop, c.index)] = fc
-        t_write = tick()
+        fcs, n_keys = _write_curves(writer, plan.curves)
+        t_write = time.perf_counter()
         prog(0.8)
-
-        # -- the deviation of what Blender evaluates -------------------------------------------------
-        if verify:
-            def ev(bone, prop, m):
-                return np.stack([anim.evaluate(fcs[(bone, prop, j)], frames) for j in range(m)], axis=1)
-
-            dev = np.zeros((len(frames), 5))
-            d_f = root.delta(ev(rig["root"], "location", 3))
-            dev[:, 0] = np.linalg.norm(frame.armature_to_world(head_a + d_f) - eff_w[:, 0], axis=1)
-            for i, limb in enumerate(rig["limbs"]):
-                mats = []
-                for bone, mode in zip((limb["proximal"], limb["distal"]), limb["modes"]):
-                    mats.append(_matrices(ev(bone, _rotation_prop(mode), 4 if mode == "QUATERNION" else 3), mode))
-                _, end = solvers[limb["name"]].positions(mats[0], mats[1], d_f)
-                dev[:, i + 1] = np.linalg.norm(frame.armature_to_world(end) - eff_w[:, i + 1], axis=1)
-        else:
-            dev = pred
+        dev = _deviation(plan, rig, fcs) if verify else plan.pred
     except BaseException:
         if writer is not None:
             writer.discard()
         for n, m in old_modes.items():
             pose.bones[n].rotation_mode = m
         raise
-    t_end = tick()
-    prog(1.0)
-    res = RetargetResult(
-        action_name=writer.action.name, armature=armature_obj.name, keys_written=n_keys, fcurves=len(curves),
-        frames=(int(frames[0]), int(frames[-1])), keyframes=int(len(keys)), keys_added=added,
-        max_deviation_mm=float(np.max(dev) * 1e3), rms_deviation_mm=float(np.sqrt(np.mean(dev ** 2)) * 1e3),
+    return writer, n_keys, t_write, dev
+
+
+def _write_curves(writer, curves: list) -> tuple[dict, int]:
+    """Every curve as an F-curve of ``writer``'s action: ``({(bone, prop, index): fcurve}, keys written)``."""
+    fcs, n_keys = {}, 0
+    for c in curves:
+        path = f'pose.bones["{bpy.utils.escape_identifier(c.bone)}"].{c.prop}'
+        fc = writer.fcurve(path, c.index, c.bone)
+        if c.slopes is None:
+            n_keys += anim.write_constant(fc, float(c.times[0]), float(c.values[0]))
+        else:
+            left, right = rm.bezier_handles(c.times, c.values, c.slopes)
+            n_keys += anim.write_bezier(fc, c.times, c.values, left, right)
+        fcs[(c.bone, c.prop, c.index)] = fc
+    return fcs, n_keys
+
+
+def _deviation(plan: _Plan, rig: dict, fcs: dict) -> np.ndarray:
+    """(F, 5) metres: the rig's effectors from the written F-curves (evaluated by Blender at every frame)
+    against the character's FK."""
+    frames, frame = plan.frames, plan.frame
+
+    def ev(bone, prop, m):
+        return np.stack([anim.evaluate(fcs[(bone, prop, j)], frames) for j in range(m)], axis=1)
+
+    dev = np.zeros((len(frames), 5))
+    d_f = rig["root_rest"].delta(ev(rig["root"], "location", 3))
+    dev[:, 0] = np.linalg.norm(frame.armature_to_world(plan.head_a + d_f) - plan.eff_w[:, 0], axis=1)
+    for i, limb in enumerate(rig["limbs"]):
+        mats = []
+        for bone, mode in zip((limb["proximal"], limb["distal"]), limb["modes"]):
+            mats.append(_matrices(ev(bone, _rotation_prop(mode), 4 if mode == "QUATERNION" else 3), mode))
+        _, end = plan.solvers[limb["name"]].positions(mats[0], mats[1], d_f)
+        dev[:, i + 1] = np.linalg.norm(frame.armature_to_world(end) - plan.eff_w[:, i + 1], axis=1)
+    return dev
+
+
+def _result(armature_obj, writer, n_keys: int, plan: _Plan, dev: np.ndarray, warnings: list,
+            timings: dict) -> RetargetResult:
+    return RetargetResult(
+        action_name=writer.action.name, armature=armature_obj.name, keys_written=n_keys,
+        fcurves=len(plan.curves), frames=(int(plan.frames[0]), int(plan.frames[-1])),
+        keyframes=int(len(plan.keys)), keys_added=plan.added, max_deviation_mm=float(np.max(dev) * 1e3),
+        rms_deviation_mm=float(np.sqrt(np.mean(dev ** 2)) * 1e3),
         per_effector_max_mm={e: float(np.max(dev[:, j]) * 1e3) for j, e in enumerate(EFFECTORS)},
-        predicted_max_mm=float(np.max(pred) * 1e3),
-        timings={"compute": t_compute - t_start, "write": t_write - t_compute,
-                 "verify": t_end - t_write, "total": t_end - t_start},
-        warnings=warnings,
+        predicted_max_mm=float(np.max(plan.pred) * 1e3), timings=timings, warnings=warnings,
         protected_previous=writer._prev_action.name if writer.protected_previous else None,
     )
-    for w in warnings:
-        report(f"warning: {w}")
-    report(res.summary())
-    return res

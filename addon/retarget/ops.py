@@ -1,10 +1,9 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Operators: thin adapters that gather settings, call one function of the layer, report and return."""
+"""Retarget's operators: thin adapters that gather the settings, call one function of the work, report."""
 
 from __future__ import annotations
 
 import time
-import traceback
 from pathlib import Path
 
 import bpy
@@ -12,45 +11,10 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from bpy.types import Operator
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
-CAPTURE_GLOB = "*.toml;*.yaml;*.yml;*.xml;*.csv;*.trc;*.json"
-CALIBRATION_EXT = (".toml", ".yaml", ".yml", ".xml")
-
-
-def target_armature(context):
-    """The scene's target armature, else the active object when it is an armature, else None."""
-    arm = context.scene.effector_retarget.armature
-    if arm is None:
-        obj = context.active_object
-        arm = obj if obj is not None and obj.type == "ARMATURE" else None
-    return arm
-
-
-def run_guarded(op, context, work):
-    """Rigify's error path around ``work() -> set``: a domain error is reported as it is, an unexpected one
-    with a traceback on the console; the mode and the current frame are restored either way."""
-    from .take import domain_errors
-
-    obj = context.view_layer.objects.active
-    mode = obj.mode if obj is not None else None
-    frame = context.scene.frame_current
-    try:
-        return work()
-    except domain_errors() as e:
-        op.report({"ERROR"}, str(e))
-        return {"CANCELLED"}
-    except Exception as e:  # not a user error: keep the traceback for the bug report
-        traceback.print_exc()
-        op.report({"ERROR"}, f"unexpected {type(e).__name__}: {e} (traceback in the system console)")
-        return {"CANCELLED"}
-    finally:
-        try:
-            cur = context.view_layer.objects.active
-            if obj is not None and cur is not None and cur.name == obj.name and mode and cur.mode != mode:
-                bpy.ops.object.mode_set(mode=mode)
-        except (RuntimeError, ReferenceError):
-            pass
-        if context.scene.frame_current != frame:
-            context.scene.frame_set(frame)
+from ..common.guard import run_guarded
+from ..common.progress import wm_progress
+from .capture import CAPTURE_GLOB
+from .props import capture_from_settings, options_from_settings, reset_limits, store_summary, target_armature
 
 
 class ER_OT_import_capture(Operator, ImportHelper):
@@ -112,55 +76,34 @@ class ER_OT_import_capture(Operator, ImportHelper):
             body.prop(self, "use_armature")
             body.prop(self, "height")
 
-    def capture_paths(self) -> dict:
-        """Interpret the chosen file with the side-panel options: ``{"calibration", "tracks2d", "tracks3d"}``."""
-        from ...core.errors import InputError
+    def capture_files(self):
+        """The chosen file read with the dialog's Source, Calibration and 2-D Tracks: a capture.CaptureFiles."""
+        from .capture import files_from_choice
 
-        chosen = bpy.path.abspath(self.filepath) if self.filepath else ""
-        cal = bpy.path.abspath(self.calibration) if self.calibration else ""
-        t2 = bpy.path.abspath(self.tracks2d) if self.tracks2d else ""
-        ext = Path(chosen).suffix.lower()
-        if self.source == "TRACKS3D" or (self.source == "AUTO" and (ext == ".trc" or (ext == ".csv" and not cal))):
-            return {"calibration": None, "tracks2d": None, "tracks3d": chosen}
-        if self.source == "AUTO" and ext in CALIBRATION_EXT:
-            if not t2:
-                raise InputError("the chosen file is a calibration: set 2-D Tracks in the side panel")
-            return {"calibration": chosen, "tracks2d": t2, "tracks3d": None}
-        if not cal:
-            raise InputError("2-D tracks need a calibration: set Calibration in the side panel")
-        return {"calibration": cal, "tracks2d": chosen or t2, "tracks3d": None}
+        def path(p):
+            return bpy.path.abspath(p) if p else ""
+
+        return files_from_choice(path(self.filepath), self.source, path(self.calibration), path(self.tracks2d))
 
     def execute(self, context):
         return run_guarded(self, context, lambda: self._execute(context))
 
     def _execute(self, context):
-        from .take import import_capture
+        from .importer import import_capture
 
-        paths = self.capture_paths()
-        arm = target_armature(context) if self.use_armature else None
-        with _progress(context) as progress:
-            res = import_capture(context.scene, paths, fps=self.fps or None, armature_obj=arm, height=self.height,
-                                 options=_scene_options(context), raw=self.import_raw, markers=self.import_markers,
-                                 progress=progress, report=lambda m: self.report({"INFO"}, m))
+        files = self.capture_files()
         s = context.scene.effector_retarget
-        s.calibration_path = paths["calibration"] or ""
-        s.tracks2d_path = paths["tracks2d"] or ""
-        s.tracks3d_path = paths["tracks3d"] or ""
+        arm = target_armature(context) if self.use_armature else None
+        with wm_progress(context.window_manager) as progress:
+            res = import_capture(context.scene, files, options_from_settings(s, fps=self.fps), armature_obj=arm,
+                                 height=self.height, raw=self.import_raw, markers=self.import_markers,
+                                 progress=progress, report=lambda m: self.report({"INFO"}, m))
+        s.calibration_path = files.calibration or ""
+        s.tracks2d_path = files.tracks2d or ""
+        s.tracks3d_path = files.tracks3d or ""
         self.report({"INFO"}, f"Imported capture into '{res.collection}': {len(res.cameras)} camera(s), "
                               f"frames {res.frames[0]}-{res.frames[1]}")
         return {"FINISHED"}
-
-
-def _progress(context):
-    from ..common.progress import wm_progress
-
-    return wm_progress(context.window_manager)
-
-
-def _scene_options(context) -> dict:
-    from .take import options_from_settings
-
-    return options_from_settings(context.scene.effector_retarget)
 
 
 def menu_import_capture(self, context):
@@ -188,8 +131,7 @@ class ER_OT_detect_mapping(_ArmatureOperator, Operator):
 
     def _execute(self, context):
         from . import bonemap
-        from .props import store_mapping
-        from .take import detect
+        from .mapping import detect, store_mapping
 
         arm = target_armature(context)
         det = detect(arm)
@@ -222,8 +164,7 @@ class ER_OT_load_mapping(_ArmatureOperator, Operator, ImportHelper):
         import json
 
         from . import bonemap
-        from .props import store_mapping
-        from .take import check_mapping
+        from .mapping import check_mapping, store_mapping
 
         arm = target_armature(context)
         path = bpy.path.abspath(self.filepath)
@@ -252,13 +193,11 @@ class ER_OT_save_mapping(_ArmatureOperator, Operator, ExportHelper):
 
     def _execute(self, context):
         from . import bonemap
-        from .props import mapping_dict
+        from .mapping import MappingError, mapping_dict
 
         arm = target_armature(context)
         mapping = mapping_dict(arm)
         if not mapping:
-            from .take import MappingError
-
             raise MappingError(f"'{arm.name}' has no bone mapping yet: run Detect or pick the bones first")
         path = bpy.path.abspath(self.filepath)
         bonemap.save_mapping(mapping, path, arm.effector_retarget.preset or "custom")
@@ -283,27 +222,22 @@ class ER_OT_retarget(_ArmatureOperator, Operator):
         from .take import retarget_take
 
         arm = target_armature(context)
+        s = context.scene.effector_retarget
         t = time.perf_counter()
-        with _progress(context) as progress:
-            res = retarget_take(arm, self._capture(context), _scene_options(context),
+        with wm_progress(context.window_manager) as progress:
+            res = retarget_take(arm, capture_from_settings(s), options_from_settings(s),
                                 action_name=self.action_name or None, progress=progress,
                                 report=lambda m: self.report({"INFO"}, m))
         self._finished(self, context, res, time.perf_counter() - t)
         return {"FINISHED"}
 
-    def _capture(self, context):
-        from .take import capture_from_settings
-
-        return capture_from_settings(context.scene.effector_retarget)
-
     @staticmethod
     def _finished(op, context, res, seconds):
-        from .take import store_summary
-
-        store_summary(context.scene, res, seconds)
+        store_summary(context.scene.effector_retarget, res, seconds)
         op.report({"INFO"}, f"'{res.armature}': {res.frames} frames, {res.keys} keys in '{res.action}', "
                               f"{res.dropped_samples} dropped, {res.clamped_frames} clamped frames, largest "
-                              f"effector error {res.max_effector_error * 100:.1f} cm, key deviation {res.max_rig_deviation * 1000:.1f} mm")
+                              f"effector error {res.max_effector_error * 100:.1f} cm, key deviation "
+                              f"{res.max_rig_deviation * 1000:.1f} mm")
 
     # -- modal: the UI stays alive, Esc cancels ------------------------------------------------------
     def invoke(self, context, event):
@@ -350,13 +284,13 @@ class RetargetModal:
         self.t_start = 0.0
 
     def start(self, context):
-        """Create the stepped job (workflow.RetargetJob), the progress bar and the timer; ``{'RUNNING_MODAL'}``."""
+        """Create the stepped job (take.RetargetJob), the progress bar and the timer; ``{'RUNNING_MODAL'}``."""
         def work():
-            from .take import RetargetJob, capture_from_settings
+            from .take import RetargetJob
 
-            self.job = RetargetJob(target_armature(context), capture_from_settings(context.scene.effector_retarget),
-                                   _scene_options(context), action_name=self.action_name,
-                                   report=lambda m: self.op.report({"INFO"}, m))
+            s = context.scene.effector_retarget
+            self.job = RetargetJob(target_armature(context), capture_from_settings(s), options_from_settings(s),
+                                   action_name=self.action_name, report=lambda m: self.op.report({"INFO"}, m))
             self.t_start = time.perf_counter()
             wm = context.window_manager
             wm.progress_begin(0, 1000)
@@ -423,8 +357,6 @@ class ER_OT_reset_limits(Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
-        from .props import reset_limits
-
         reset_limits(context.scene.effector_retarget.limits)
         return {"FINISHED"}
 

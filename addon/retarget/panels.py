@@ -7,13 +7,7 @@ import bpy
 from bpy.types import Panel, UIList
 
 from ...core.names import LIMBS
-from .props import limit_prop_name
-
-
-def _armature(context):
-    from .ops import target_armature
-
-    return target_armature(context)
+from .props import limit_prop_name, target_armature
 
 
 class ER_UL_bone_map(UIList):
@@ -45,7 +39,7 @@ class VIEW3D_PT_er_retarget(_RetargetPanel, Panel):
 
     def draw(self, context):
         layout = self.layout
-        arm = _armature(context)
+        arm = target_armature(context)
         col = layout.column()
         col.scale_y = 1.4
         col.operator("er.retarget", icon="ARMATURE_DATA")
@@ -81,7 +75,7 @@ class VIEW3D_PT_er_rig(_RetargetPanel, Panel):
         s = context.scene.effector_retarget
         layout = self.layout
         layout.prop(s, "armature")
-        arm = _armature(context)
+        arm = target_armature(context)
         if arm is None:
             return
         m = arm.effector_retarget

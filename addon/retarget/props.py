@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Settings stored in the file: Scene.effector_retarget (capture, options, result) and Object.effector_retarget."""
+"""Retarget's settings in the file (Scene.effector_retarget, Object.effector_retarget) and what is read from them."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
 from bpy.types import PropertyGroup
 
 from ...core.names import LIMBS
-from ..capture_setup.work import ER_CaptureCamera, ER_CaptureSetup
+from ..capture_setup.props import ER_CaptureSetup
 
 # The paper's joint-limit table, degrees, [limb][angle] = (low, high); theta1 of the right limbs in the
 # continuous form of core.kinematics.JointLimits (the paper's [-180, -45] U [135, 180] is [135, 315]).
@@ -179,28 +179,65 @@ class ER_ObjectSettings(PropertyGroup):
                               min=0.0, max=1.0, subtype="FACTOR")
 
 
-def mapping_dict(obj) -> dict:
-    """The armature object's stored mapping as ``{role: bone}`` (roles with no bone left out)."""
-    return {it.role: it.bone for it in obj.effector_retarget.mapping if it.bone}
+# -- what the operators read from the settings (one function each) -------------------------------------
+
+def options_from_settings(settings, fps: float = 0.0):
+    """Scene.effector_retarget -> the checked core.pipeline.SolveOptions of the panel's fields.
+
+    The panel's Frame Rate is the rate when the capture's files carry none (``fps``, an operator's own Frame
+    Rate, wins when it is not 0). The joint limits go as the degrees table.
+    """
+    from .options import make_solve_options
+
+    rate = fps or settings.fps
+    return make_solve_options({
+        "fps": float(rate) if rate else None,
+        "error_bound": float(settings.error_bound),
+        "filter_strength": float(settings.filter_strength),
+        "ik_every_frame": bool(settings.ik_every_frame),
+        "reach_tolerance": float(settings.reach_tolerance),
+        "align": settings.align,
+        "scale_mode": settings.scale_mode,
+        "limits": limits_degrees(settings.limits),
+    })
 
 
-def store_mapping(obj, mapping: dict, roles=None, preset: str = "", confidence: float = 0.0) -> None:
-    """Write ``{role: bone}`` to the armature, one row per role (``roles`` order, missing roles with no bone)."""
-    s = obj.effector_retarget
-    s.mapping.clear()
-    order = list(roles) if roles else []
-    order += [r for r in mapping if r not in order]
-    for role in order:
-        it = s.mapping.add()
-        it.role = role
-        it.bone = mapping.get(role) or ""
-    s.preset = preset or ""
-    s.confidence = max(0.0, min(1.0, float(confidence or 0.0)))
-    s.active_index = 0
+def capture_from_settings(settings):
+    """Scene.effector_retarget -> the capture.CaptureFiles of its paths (absolute; empty fields are None)."""
+    from .capture import CaptureFiles
+
+    def path(p):
+        return bpy.path.abspath(p) if p else None
+
+    return CaptureFiles(calibration=path(settings.calibration_path), tracks2d=path(settings.tracks2d_path),
+                        tracks3d=path(settings.tracks3d_path))
 
 
-CLASSES = (ER_CaptureCamera, ER_CaptureSetup, ER_JointLimits, ER_ResultSummary, ER_SceneSettings, ER_BoneMapItem,
-           ER_ObjectSettings)
+def target_armature(context):
+    """The scene's target armature, else the active object when it is an armature, else None."""
+    arm = context.scene.effector_retarget.armature
+    if arm is None:
+        obj = context.active_object
+        arm = obj if obj is not None and obj.type == "ARMATURE" else None
+    return arm
+
+
+def store_summary(settings, result, seconds: float = 0.0) -> None:
+    """Copy a take.TakeResult into ``settings.result`` (Scene.effector_retarget) for the sidebar."""
+    r = settings.result
+    r.valid = True
+    r.armature = result.armature
+    r.action = result.action
+    r.frames = result.frames
+    r.keys = result.keys
+    r.dropped = result.dropped_samples
+    r.clamps = result.clamped_frames
+    r.max_error = result.max_effector_error
+    r.max_deviation = result.max_rig_deviation
+    r.seconds = seconds
+
+
+CLASSES = (ER_JointLimits, ER_ResultSummary, ER_SceneSettings, ER_BoneMapItem, ER_ObjectSettings)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(CLASSES)
 
 

@@ -26,7 +26,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 OUT = Path(__file__).resolve().parent
 TAKE = {"calibration": str(ROOT / "samples/studio_take/calibration.toml"),
-        "tracks2d": str(ROOT / "samples/studio_take/tracks2d.csv"), "tracks3d": None}
+        "tracks2d": str(ROOT / "samples/studio_take/tracks2d.csv")}
 COLORS = {"Head": (0.95, 0.75, 0.2), "LeftHand": (0.2, 0.6, 0.95), "RightHand": (0.95, 0.35, 0.3),
           "LeftFoot": (0.3, 0.8, 0.45), "RightFoot": (0.75, 0.45, 0.9)}
 
@@ -71,9 +71,9 @@ def capture_png(bpy, path: Path):
     import bmesh
     from mathutils import Vector
 
-    workflow = ext("addon.workflow")
+    files = ext("addon.retarget.capture").CaptureFiles(**TAKE)
     scene = bpy.context.scene
-    res = workflow.import_capture(scene, TAKE, height=1.75, report=lambda m: None)
+    res = ext("addon.retarget.importer").import_capture(scene, files, height=1.75, report=lambda m: None)
     frame = (res.frames[0] + res.frames[1]) // 2 + 40
     scene.frame_set(frame)
     col = bpy.data.collections.new("Standins")
@@ -180,12 +180,13 @@ def retarget_png(bpy, path: Path):
     """Retarget the sample onto the Mixamo-style rig and render its contact sheet."""
     bpy.ops.wm.open_mainfile(filepath=str(ROOT / "sample_rigs" / "mixamo_style.blend"))
     arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-    res = ext("addon.workflow").retarget_take(arm, TAKE, {}, action_name="studio_take", report=lambda m: None)
+    files = ext("addon.retarget.capture").CaptureFiles(**TAKE)
+    res = ext("addon.retarget.take").retarget_take(arm, files, action_name="studio_take", report=lambda m: None)
     import cv2
 
     tmp = Path(tempfile.mkdtemp()) / "sheet.png"
-    ext("addon.report").render_contact_sheet(bpy.context.scene, arm, str(tmp), count=6, columns=3, tile=(240, 270),
-                                             report=lambda m: None)
+    ext("addon.retarget.report").render_contact_sheet(bpy.context.scene, arm, str(tmp), count=6, columns=3,
+                                                      tile=(240, 270), report=lambda m: None)
     save_png(cv2.imread(str(tmp)), path)
     return arm, res
 

@@ -4,12 +4,11 @@
 from __future__ import annotations
 
 import sys
-import types
 from pathlib import Path
 
 import numpy as np
 
-from blender_env import EXT_MODULE, ROOT, ext_module
+from blender_env import ROOT, ext_module
 
 if str(ROOT / "sample_rigs") not in sys.path:
     sys.path.insert(0, str(ROOT / "sample_rigs"))
@@ -55,25 +54,10 @@ def synthetic_motion(n_frames: int = 40, start: int = 1, fps: float = 30.0, came
                   targets, targets.copy(), body, diag, info)
 
 
-def ext_submodule(monkeypatch, name: str):
-    """The extension's submodule ``name`` (``addon.retarget.keyframes``), or an empty stand-in put in sys.modules
-    (and on its package) for the test when the real one does not exist yet."""
-    full = f"{EXT_MODULE}.{name}"
-    try:
-        return ext_module(name)
-    except ModuleNotFoundError as e:
-        if e.name != full:
-            raise
-    mod = types.ModuleType(full)
-    monkeypatch.setitem(sys.modules, full, mod)
-    parent, _, child = full.rpartition(".")
-    monkeypatch.setattr(sys.modules[parent], child, mod, raising=False)
-    return mod
-
-
 def fake_stages(monkeypatch, motion=None, fail_in_retarget: bool = False):
-    """Replace core.pipeline.solve by one returning ``motion`` and addon.retarget.retarget by a small bulk keyer
-    of the root bone (raising after it wrote its action when ``fail_in_retarget``). Returns the call log."""
+    """Replace core.pipeline.solve by one returning ``motion`` and addon.retarget.keyframes.retarget by a small
+    bulk keyer of the root bone (raising after it wrote its action when ``fail_in_retarget``) that returns a real
+    RetargetResult of what it wrote (its deviation fields: 12 mm max, 5 mm RMS). Returns the call log."""
     import bpy
 
     calls = {"solve": [], "retarget": []}
@@ -96,8 +80,8 @@ def fake_stages(monkeypatch, motion=None, fail_in_retarget: bool = False):
 
     def retarget(armature_obj, motion, mapping, measurement=None, *, action_name=None, progress=None, report=print):
         calls["retarget"].append((armature_obj.name, dict(mapping), action_name))
-        fc = ext_module("addon.common.fcurves")
-        writer = fc.new_action(armature_obj, action_name or "Take")
+        fc = ext_module("addon.common.anim")
+        writer = fc.ActionWriter(armature_obj, action_name or "Take")
         act = writer.action
         root = mapping["root"]
         path = f'pose.bones["{root}"].location'
@@ -106,11 +90,15 @@ def fake_stages(monkeypatch, motion=None, fail_in_retarget: bool = False):
         if fail_in_retarget:
             bpy.data.objects.new("LeftoverEmpty", None)
             raise RuntimeError("retarget exploded half way")
-        return types.SimpleNamespace(keys_written=n, keyframes=len(motion.frames), action_name=act.name,
-                                     max_deviation_mm=12.0, rms_deviation_mm=5.0, warnings=[])
+        frames = (int(motion.frames[0]), int(motion.frames[-1]))
+        return keyframes.RetargetResult(
+            action_name=act.name, armature=armature_obj.name, keys_written=n, fcurves=3, frames=frames,
+            keyframes=len(motion.keyframes), keys_added={}, max_deviation_mm=12.0, rms_deviation_mm=5.0,
+            per_effector_max_mm={}, predicted_max_mm=12.0, timings={}, warnings=[])
 
+    keyframes = ext_module("addon.retarget.keyframes")
     monkeypatch.setattr(pipeline, "solve", solve)
-    monkeypatch.setattr(ext_submodule(monkeypatch, "addon.retarget.keyframes"), "retarget", retarget, raising=False)
+    monkeypatch.setattr(keyframes, "retarget", retarget)
     return calls
 
 

@@ -29,8 +29,8 @@ def _env(tmp_path):
     return dict(os.environ, BLENDER_USER_RESOURCES=str(res))
 
 
-def test_find_takes_and_problems(ext, tmp_path):
-    cli = ext_module("addon.cli")
+def test_discover_takes_and_problems(ext, tmp_path):
+    capture = ext_module("addon.retarget.capture")
     d = tmp_path / "takes"
     _takes_dir(d, n=1, seconds=1.0)
     (d / "trc_take").mkdir()
@@ -38,14 +38,15 @@ def test_find_takes_and_problems(ext, tmp_path):
     (d / "notes").mkdir()
     (d / "notes" / "readme.txt").write_text("x")
     (d / ".hidden").mkdir()
-    found = cli.find_takes(d)
-    assert [n for n, _, _ in found] == ["notes", "take_0", "trc_take"]
-    assert found[0][1] is None and "no calibration.toml + tracks2d.csv" in found[0][2]
-    assert found[1][1] == {"calibration": str((d / "take_0" / "calibration.toml").resolve()),
-                           "tracks2d": str((d / "take_0" / "tracks2d.csv").resolve()), "tracks3d": None}
-    assert found[2][1]["tracks3d"] == str((d / "trc_take" / "walk.trc").resolve())
+    found = capture.discover_takes(d)
+    assert [t.name for t in found] == ["notes", "take_0", "trc_take"]
+    assert found[0].files is None and "no calibration.toml + tracks2d.csv" in found[0].problem
+    assert found[1].files == capture.CaptureFiles(calibration=str((d / "take_0" / "calibration.toml").resolve()),
+                                                  tracks2d=str((d / "take_0" / "tracks2d.csv").resolve()))
+    assert found[1].problem is None
+    assert found[2].files == capture.CaptureFiles(tracks3d=str((d / "trc_take" / "walk.trc").resolve()))
     with pytest.raises(ext_module("core.errors").InputError, match="takes folder does not exist"):
-        cli.find_takes(tmp_path / "nope")
+        capture.discover_takes(tmp_path / "nope")
 
 
 def test_child_arguments_carry_every_option(ext, tmp_path):
@@ -57,7 +58,8 @@ def test_child_arguments_carry_every_option(ext, tmp_path):
                          "--filter-strength", "0.3", "--reach-tolerance", "0.2", "--align", "keep",
                          "--ik-every-frame", "--no-scale", "--limits", "l.json", "--contact-sheet", "{rig}.png",
                          "--output", "{rig}.blend", "--quiet", "--jobs", "0"])
-    cap = {"calibration": "/c.toml", "tracks2d": "/t.csv", "tracks3d": None}
+    files = ext_module("addon.retarget.capture").CaptureFiles
+    cap = files(calibration="/c.toml", tracks2d="/t.csv")
     child = p.parse_args(cli._child_argv(args, "walk", cap, tmp_path / "walk", tmp_path / "walk" / "r.json"))
     assert child.take == [["/c.toml", "/t.csv"]] and child.take_name == ["walk"] and child.takes_dir is None
     assert child.jobs == 1 and child.out_dir == str((tmp_path / "walk").resolve())
@@ -67,7 +69,7 @@ def test_child_arguments_carry_every_option(ext, tmp_path):
               "no_scale", "contact_sheet", "output", "quiet"):
         assert getattr(child, k) == getattr(args, k), k
     assert child.mapping == os.path.abspath("m.json") and child.limits == os.path.abspath("l.json")
-    t3 = p.parse_args(cli._child_argv(args, "t", {"tracks3d": "/x.trc"}, tmp_path, tmp_path / "r.json"))
+    t3 = p.parse_args(cli._child_argv(args, "t", files(tracks3d="/x.trc"), tmp_path, tmp_path / "r.json"))
     assert t3.take == [["/x.trc"]]
 
 

@@ -83,7 +83,7 @@ def test_baseline_setup_keeps_the_rest_pose(bench, rig):
     import bpy
 
     arm = bench.open_rig(rig)
-    mapping = bench.ext("addon.retarget.take").detect(arm).mapping
+    mapping = bench.ext("addon.retarget.mapping").detect(arm).mapping
     meas = bench.ext("addon.retarget.measure").measure_rig(arm, mapping, compute_rest_channels=False)
     EFF = bench.ext("core.names").EFFECTORS
     rest = np.array([meas.joints[e] for e in EFF])

@@ -14,13 +14,17 @@ from blender_env import ext_module
 from er_helpers import action_fcurves, basic_rig, blend_state, fcurve_bytes, user_action
 
 
+def files(**paths):
+    return ext_module("addon.retarget.capture").CaptureFiles(**paths)
+
+
 @pytest.fixture
-def take(ext, tmp_path) -> dict:
-    """A 1 s, 30 fps 3-D take of the procedural actor, as the capture dict of workflow.retarget_take."""
+def take(ext, tmp_path):
+    """A 1 s, 30 fps 3-D take of the procedural actor, as the CaptureFiles of take.retarget_take."""
     t3 = ext_module("core.sample").make_motion(1.0, 30.0, 1)
     path = tmp_path / "take.csv"
     ext_module("core.formats").write_tracks3d(ext_module("core.data").Tracks3D(t3.frames, t3.points, 30.0), path)
-    return {"tracks3d": str(path)}
+    return files(tracks3d=str(path))
 
 
 def retarget(ob, capture, **kw):
@@ -137,7 +141,7 @@ def test_edit_mode_is_refused(take):
     bpy.ops.object.mode_set(mode="OBJECT")
     # and the operator reports the same, leaving the mode as it was
     bpy.context.scene.effector_retarget.armature = ob
-    bpy.context.scene.effector_retarget.tracks3d_path = take["tracks3d"]
+    bpy.context.scene.effector_retarget.tracks3d_path = take.tracks3d
     bpy.ops.object.mode_set(mode="EDIT")
     before = blend_state()
     with pytest.raises(RuntimeError, match="is in Edit Mode"):
@@ -158,7 +162,7 @@ def test_existing_action_is_kept_byte_for_byte(take):
     assert _user_keys(act) == keys
     assert act.use_fake_user, "the replaced action must keep a user, or saving the file would drop it"
     ob.animation_data.action = act
-    bad = dict(take, tracks3d=take["tracks3d"] + ".missing.csv")
+    bad = files(tracks3d=take.tracks3d + ".missing.csv")
     assert_fails_and_changes_nothing(ob, bad, errors().InputError, r"does not exist")
     assert ob.animation_data.action == act and _user_keys(act) == keys
 
@@ -170,7 +174,7 @@ def test_failure_inside_the_solve_changes_nothing(take, tmp_path):
     ob = basic_rig()
     user_action(ob)
     bpy.context.scene.timeline_markers.new("mine", frame=4)
-    text = Path(take["tracks3d"]).read_text().splitlines()
+    text = Path(take.tracks3d).read_text().splitlines()
     header = text[[i for i, s in enumerate(text) if s.startswith("frame")][0]].split(",")
     j = [header.index(c) for c in ("RightFootX", "RightFootY", "RightFootZ")]
     rows = []
@@ -182,7 +186,7 @@ def test_failure_inside_the_solve_changes_nothing(take, tmp_path):
         rows.append(",".join(cells))
     p = tmp_path / "never_seen.csv"
     p.write_text("\n".join(rows) + "\n")
-    assert_fails_and_changes_nothing(ob, {"tracks3d": str(p)}, errors().CaptureError,
+    assert_fails_and_changes_nothing(ob, files(tracks3d=str(p)), errors().CaptureError,
                                      "effector 'RightFoot' is never seen")
 
 
@@ -226,7 +230,7 @@ def test_operator_failure_leaves_the_blend_unchanged(take, tmp_path):
     bpy.context.scene.timeline_markers.new("cue", frame=9)
     s = bpy.context.scene.effector_retarget
     s.armature = ob
-    s.tracks3d_path = take["tracks3d"]
+    s.tracks3d_path = take.tracks3d
     bpy.ops.er.detect_mapping()
     ob.effector_retarget.mapping[4].bone = "NoSuchBone"
     path = tmp_path / "scene.blend"

@@ -5,6 +5,7 @@ Retarget operator's logic (driven without window events), which leave the scene 
 from __future__ import annotations
 
 import threading
+import types
 
 import numpy as np
 import pytest
@@ -22,7 +23,8 @@ def take_dir(tmp_path_factory):
 def _write_take(d, seconds=4.0, seed=0):
     if not (d / "tracks2d.csv").exists():
         ext_module("core.sample").write_sample(d, seconds=seconds, seed=seed)
-    return {"calibration": str(d / "calibration.toml"), "tracks2d": str(d / "tracks2d.csv"), "tracks3d": None}
+    return ext_module("addon.retarget.capture").CaptureFiles(calibration=str(d / "calibration.toml"),
+                                                             tracks2d=str(d / "tracks2d.csv"))
 
 
 def _capture(seconds, seed=0):
@@ -134,7 +136,7 @@ def test_job_cancel_mid_solve_changes_nothing(ext, take_dir, monkeypatch):
     ob = _rig_with_user_action()
     before = scene_state([ob.name])
     rec = _gate_solve(monkeypatch)
-    job = workflow.RetargetJob(ob, cap, {}, action_name="take", report=lambda m: None)
+    job = workflow.RetargetJob(ob, cap, action_name="take", report=lambda m: None)
     rec["job"] = job
     fractions = []
     for _ in range(2000):
@@ -160,14 +162,14 @@ def test_job_steps_to_the_same_result_as_retarget_take(ext, take_dir):
     workflow = ext_module("addon.retarget.take")
     cap = _write_take(take_dir)
     ob = basic_rig()
-    job = workflow.RetargetJob(ob, cap, {}, action_name="stepped", report=lambda m: None)
+    job = workflow.RetargetJob(ob, cap, action_name="stepped", report=lambda m: None)
     fractions, n = [], 0
     while not job.step(0.05):
         fractions.append(job.fraction)
         n += 1
         assert n < 5000
     assert job.stage == "done" and job.fraction == 1.0 and np.all(np.diff(fractions) >= 0)
-    sync = workflow.retarget_take(ob, cap, {}, action_name="direct", report=lambda m: None)
+    sync = workflow.retarget_take(ob, cap, action_name="direct", report=lambda m: None)
     a, b = job.result.summary(), sync.summary()
     assert a["action"] == "stepped" and b["action"] == "direct"
     for k in ("frames", "keys", "frame_range", "dropped_samples", "clamped_frames", "mapping", "body"):
@@ -190,7 +192,7 @@ def test_retarget_take_cancelled_by_its_callback_rolls_back(ext, take_dir):
             raise Cancelled("user stop")
 
     with pytest.raises(Cancelled, match="user stop"):
-        workflow.retarget_take(ob, cap, {}, action_name="take", progress=progress, report=lambda m: None)
+        workflow.retarget_take(ob, cap, action_name="take", progress=progress, report=lambda m: None)
     assert scene_state([ob.name]) == before
 
 
@@ -208,7 +210,7 @@ class _Op:
 
 def _scene_take(bpy, cap):
     s = bpy.context.scene.effector_retarget
-    s.calibration_path, s.tracks2d_path = cap["calibration"], cap["tracks2d"]
+    s.calibration_path, s.tracks2d_path = cap.calibration, cap.tracks2d
 
 
 def test_modal_cancel_puts_everything_back(ext, take_dir, monkeypatch):
@@ -283,11 +285,97 @@ def test_modal_failure_reports_and_rolls_back(ext, tmp_path, monkeypatch):
     assert modal.timer is None and modal.job is None
 
 
-def test_operator_has_the_modal_entry_points(ext):
+class _WM:
+    """The window manager, with modal_handler_add recorded (the bpy module has no event loop to run handlers)."""
+
+    def __init__(self, wm):
+        self._wm = wm
+        self.handlers = []
+
+    def modal_handler_add(self, op):
+        self.handlers.append(op)
+        return True
+
+    def __getattr__(self, name):
+        return getattr(self._wm, name)
+
+
+class _Context:
+    """bpy.context with that window manager."""
+
+    def __init__(self, ctx):
+        self._ctx = ctx
+        self.window_manager = _WM(ctx.window_manager)
+
+    def __getattr__(self, name):
+        return getattr(self._ctx, name)
+
+
+def _event(kind, value="NOTHING", timer=None):
+    return types.SimpleNamespace(type=kind, value=value, timer=timer)
+
+
+def _operator(action_name):
+    """Stands in for the ER_OT_retarget instance Blender would make: its property and report()."""
+    op = types.SimpleNamespace(action_name=action_name, reports=[])
+    op.report = lambda kind, message: op.reports.append((sorted(kind)[0], message))
+    return op
+
+
+def test_operator_invoke_modal_cancel_route_the_events(ext, take_dir, monkeypatch):
+    """ER_OT_retarget's own invoke/modal/cancel, driven with the events Blender would send: invoke starts the job
+    and registers the modal handler; only our timer's ticks step the job (other timers, mouse moves and an Esc
+    release do not); the ticks run it to the end; Esc pressed mid-solve cancels and puts the scene back; Blender
+    ending the operator only stops the worker."""
+    import bpy
+
     ops = ext_module("addon.retarget.ops")
     cls = ops.ER_OT_retarget
-    for name in ("invoke", "modal", "cancel", "execute"):
-        assert callable(getattr(cls, name)), name
+    cap = _write_take(take_dir)
+    ob = _rig_with_user_action()
+    _scene_take(bpy, cap)
+    before = scene_state([ob.name])
+    # a run to the end
+    ctx, op = _Context(bpy.context), _operator("walk")
+    assert cls.invoke(op, ctx, _event("NONE")) == {"RUNNING_MODAL"}
+    assert ctx.window_manager.handlers == [op] and op._modal.timer is not None
+    job = op._modal.job
+    for ev in (_event("MOUSEMOVE"), _event("TIMER", timer=object()), _event("ESC", "RELEASE")):
+        assert cls.modal(op, ctx, ev) == {"RUNNING_MODAL"}
+    assert job.stage == "prepare" and job.fraction == 0.0        # none of those stepped the job
+    ret, n = {"RUNNING_MODAL"}, 0
+    while ret == {"RUNNING_MODAL"}:
+        ret = cls.modal(op, ctx, _event("TIMER", timer=op._modal.timer))
+        n += 1
+        assert n < 5000
+    assert ret == {"FINISHED"} and job.stage == "done" and op._modal.timer is None
+    assert ob.animation_data.action.name == "walk" and bpy.context.scene.effector_retarget.result.action == "walk"
+    assert any(k == "INFO" and "keys in 'walk'" in m for k, m in op.reports)
+    # Esc pressed while the solver runs: cancelled, the scene as it was before the run
+    bpy.data.actions.remove(bpy.data.actions["walk"])
+    ob.animation_data.action = bpy.data.actions["users_own"]
+    bpy.context.scene.effector_retarget.result.valid = False
+    before = scene_state([ob.name])
+    rec = _gate_solve(monkeypatch)
+    ctx, op = _Context(bpy.context), _operator("take")
+    assert cls.invoke(op, ctx, _event("NONE")) == {"RUNNING_MODAL"}
+    rec["job"] = op._modal.job
+    while not rec["reached"].is_set():
+        assert cls.modal(op, ctx, _event("TIMER", timer=op._modal.timer)) == {"RUNNING_MODAL"}
+    assert cls.modal(op, ctx, _event("ESC", "PRESS")) == {"CANCELLED"}
+    assert rec["raised"] == "Cancelled" and op._modal.job is None and op._modal.timer is None
+    assert ("WARNING", "Retarget cancelled: nothing was changed") in op.reports
+    assert scene_state([ob.name]) == before
+    # Blender ends the operator (a file is loaded): the worker stops, nothing is reported or rolled back
+    ctx, op = _Context(bpy.context), _operator("take")
+    rec["reached"].clear()
+    cls.invoke(op, ctx, _event("NONE"))
+    job = rec["job"] = op._modal.job
+    while not rec["reached"].is_set():
+        cls.modal(op, ctx, _event("TIMER", timer=op._modal.timer))
+    cls.cancel(op, ctx)
+    assert job.stage == "cancelled" and job._thread is None and op._modal.job is None
+    assert not [r for r in op.reports if r[0] != "INFO"]
 
 
 def test_blender_ending_the_operator_only_stops_the_worker(ext, take_dir, monkeypatch):

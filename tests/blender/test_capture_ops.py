@@ -137,13 +137,13 @@ def test_enable_disable_registers_and_removes_everything(bpy_module):
     bpy = bpy_module
     for _ in range(2):
         _enable(bpy)
-        co = ext_module("addon.capture_setup.work")
-        classes = co.PROPERTY_CLASSES + co.CLASSES
+        classes = [c for m in ("props", "ops", "panels") for c in ext_module(f"addon.capture_setup.{m}").CLASSES]
         assert sorted(c.__name__ for c in classes) == sorted(OUR_TYPES)
         assert all(c.is_registered for c in classes)
         assert {"calibrate_cameras", "track_markers", "capture_camera_add"} <= set(dir(bpy.ops.er))
         assert "capture_setup" in bpy.types.Scene.bl_rna.properties["effector_retarget"].fixed_type.properties
-        assert all(c in ext_module("addon.retarget.props").CLASSES for c in co.PROPERTY_CLASSES)
+        assert (bpy.types.Scene.bl_rna.properties["effector_retarget"].fixed_type.properties["capture_setup"]
+                .fixed_type.identifier == "ER_CaptureSetup")
         _disable()
         assert not any(c.is_registered for c in classes)
         assert not any(hasattr(bpy.types, n) for n in OUR_TYPES)
@@ -167,9 +167,7 @@ def test_defaults_are_the_cores(ext):
                              "--square-mm", "40", "--out", "c.toml"])
     assert co.BOARD_DICTIONARY == cal.dictionary == s.board_dictionary
     assert (s.every, s.origin, s.fix_k3, s.shared_intrinsics) == (cal.every, cal.origin, False, False)
-    props = ext_module("addon.retarget.props")
-    for cls in co.PROPERTY_CLASSES:
-        assert cls in props.CLASSES
+    for cls in ext_module("addon.capture_setup.props").CLASSES:
         for p in cls.bl_rna.properties:
             if p.identifier not in ("rna_type", "name"):
                 assert p.name and p.description, f"{cls.__name__}.{p.identifier}"
@@ -225,7 +223,7 @@ def test_calibrate_cameras_files_cameras_backgrounds_projection(ext, capture, tm
     Camera = ext_module("core.cameras").Camera
     true0 = capture["cams"][0]
     for cam, obj, true in zip(cams, (o1, o2), capture["cams"]):
-        ext_module("addon.retarget.importer").set_scene_camera(scene, obj)
+        ext_module("addon.common.cameras").set_scene_camera(scene, obj)
         pinhole = Camera(cam.name, cam.size, cam.K, np.zeros(5), cam.R, cam.t)
         P = _points_in_view(cam, rng)
         got = _blender_pixels(scene, obj, P)
@@ -372,7 +370,8 @@ def test_track_markers_sync_csv_backgrounds_and_capture_paths(ext, capture, tmp_
 
     co = ext_module("addon.capture_setup.work")
     fmt = ext_module("core.formats")
-    wf = ext_module("addon.retarget.take")
+    props = ext_module("addon.retarget.props")
+    read_capture = ext_module("addon.retarget.capture").read_capture
     scene = bpy.context.scene
     cal = co.calibrate_cameras(scene, capture["board_sources"], _board(), out_dir=tmp_path, origin="camera",
                                fix_k3=True, report=lambda m: None)
@@ -408,7 +407,7 @@ def test_track_markers_sync_csv_backgrounds_and_capture_paths(ext, capture, tmp_
     # the capture paths: the existing import reads them (3-D tracks cleared, or they would win)
     s = scene.effector_retarget
     assert (s.calibration_path, s.tracks2d_path, s.tracks3d_path) == (cal.calibration, res.tracks2d, "")
-    take = wf.load_take(wf.capture_from_settings(s))
+    take = read_capture(props.capture_from_settings(s))
     assert [c.name for c in take.cameras] == ["cam1", "cam2"] and take.tracks2d.frames.size == res.frames
 
 
@@ -530,7 +529,7 @@ class _Layout:
 def test_sidebar_panels_draw_existing_properties_and_operators(ext, capture):
     import bpy
 
-    co = ext_module("addon.capture_setup.work")
+    co = ext_module("addon.capture_setup.panels")
     cs = bpy.context.scene.effector_retarget.capture_setup
     _set_rows(cs, [("cam1", capture["board_sources"]["cam1"], "")])
     cs.summary = "cam1: RMS 0.1 px"

@@ -100,7 +100,7 @@ def test_batch_many_rigs_many_takes(ext, tmp_path, monkeypatch):
         assert set(r["body"]) == {"head_height", "offsets", "lengths"}
         assert r["dropped_samples"] == 5 and r["dropped_frames"] == 5 and r["clamped_frames"] == 3
         assert r["max_effector_error"] == pytest.approx(0.004) and r["max_rig_deviation"] == pytest.approx(0.012)
-        assert r["keys"] == r["frames"]
+        assert r["keys"] == 7 and r["keys_written"] == 3 * r["frames"]  # the spline's keys; what the fake keyed
         assert {"measure", "load", "solve", "retarget", "rig_total"} <= set(r["timings"])
     assert res[0]["frames"] == 30 and res[1]["frames"] == 45 and res[1]["frame_range"] == [100, 144]
     # the measured bodies follow the rigs

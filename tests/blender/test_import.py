@@ -54,7 +54,7 @@ def _cv_pixels(cam, points):
 def test_blender_camera_projects_like_opencv(ext, rng, size, K):
     import bpy
 
-    imp = ext_module("addon.retarget.importer")
+    imp = ext_module("addon.common.cameras")
     cam = _look_at_camera("cam", size, K, np.array([0.7, -4.0, 1.4]), [0.1, 0.2, 1.0])
     scene = bpy.context.scene
     col = bpy.data.collections.new("test")
@@ -78,7 +78,7 @@ def test_real_calibration_cameras(ext):
     import bpy
 
     fmt = ext_module("core.formats.calibration")
-    imp = ext_module("addon.retarget.importer")
+    imp = ext_module("addon.common.cameras")
     cams = fmt.read_calibration(shared_data("multiview", "pose2sim_balancing", "Calib_qualisys.toml"))
     scene = bpy.context.scene
     col = bpy.data.collections.new("calib")
@@ -188,28 +188,50 @@ def test_failed_import_changes_nothing(ext, tmp_path, monkeypatch):
 
 
 def test_import_sample_take_real_pipeline(ext):
-    """The bundled sample through the real readers and pipeline: the aligned cameras see the imported targets
-    where the 2-D tracks put them."""
+    """The bundled sample through the real readers and pipeline (nothing faked): the target and raw empties hold
+    what an independent run of the core solved, at every frame, and the imported cameras see the raw points
+    where the 2-D tracks put them (to within each sample's own triangulation error)."""
     import bpy
+    import cv2
 
     cal, tracks = STUDIO / "calibration.toml", STUDIO / "tracks2d.csv"
     assert bpy.ops.er.import_capture(filepath=str(cal), tracks2d=str(tracks), height=1.75) == {"FINISHED"}
-    col = bpy.data.collections["tracks2d"]
-    cams = sorted((o for o in col.objects if o.type == "CAMERA"), key=lambda o: o.name)
-    targets = [bpy.data.objects[f"tracks2d.{e}"] for e in ext_module("core.names").EFFECTORS]
-    assert len(cams) >= 2 and all(t.animation_data.action is not None for t in targets)
-    t2 = ext_module("core.formats").read_tracks2d(str(tracks))
+    pl = ext_module("core.pipeline")
+    motion = pl.solve(pl.load_capture(calibration=str(cal), tracks2d=str(tracks)),
+                      ext_module("core.body").default_body(1.75), pl.SolveOptions())
+    effectors = ext_module("core.names").EFFECTORS
+    targets = [bpy.data.objects[f"tracks2d.{e}"] for e in effectors]
+    raws = [bpy.data.objects[f"tracks2d.{e}.raw"] for e in effectors]
     scene = bpy.context.scene
-    errs = []
-    for frame in (60, 200, 400):
-        scene.frame_set(frame)
-        fi = int(np.flatnonzero(t2.frames == frame)[0])
-        for cam in cams:
-            ci = t2.cameras.index(cam.name.split(".", 1)[1])
-            scene.camera = cam
-            uv = _blender_pixels(scene, cam, [t.matrix_world.translation for t in targets])
-            seen = np.isfinite(t2.points[ci, fi, :, 0])
-            errs += list(np.linalg.norm(uv[seen] - t2.points[ci, fi, seen], axis=1))
-    # the capture was made at the actor's scale; targets are at the 1.75 m body's, so allow for the scale ratio
-    print("median reprojection of the imported targets, px:", np.median(errs), "max", np.max(errs))
-    assert np.median(errs) < 40.0, np.median(errs)
+    assert (scene.frame_start, scene.frame_end) == (int(motion.frames[0]), int(motion.frames[-1]))
+    raw = np.asarray(motion.info["raw"])
+    for i in range(0, len(motion.frames), 7):
+        scene.frame_set(int(motion.frames[i]))
+        for j in range(5):
+            np.testing.assert_allclose(targets[j].matrix_world.translation, motion.targets[i, j], atol=2e-5)
+            if np.isfinite(raw[i, j]).all():
+                np.testing.assert_allclose(raws[j].matrix_world.translation, raw[i, j], atol=2e-5)
+    # the cameras: each Blender camera is its aligned calibrated camera as a pinhole (OpenCV's projection of the
+    # same points without the lens distortion, which Blender cameras do not have) ...
+    t2 = ext_module("core.formats").read_tracks2d(str(tracks))
+    s = motion.info["scale"]["factor"]
+    err_px = np.asarray(motion.diagnostics["reprojection_px"])
+    fi = np.searchsorted(t2.frames, motion.frames)
+    checked = 0
+    for cam in motion.info["cameras"]:
+        obj = bpy.data.objects[f"tracks2d.{cam.name}"]
+        scene.camera = obj
+        ci = t2.cameras.index(cam.name)
+        seen = np.isfinite(raw[..., 0]) & np.isfinite(t2.points[ci, fi, :, 0])
+        P = raw[seen] * s                                   # the triangulated points in the aligned world
+        rvec, _ = cv2.Rodrigues(cam.R)
+        pinhole, _ = cv2.projectPoints(P.reshape(-1, 1, 3), rvec, cam.t, cam.K, np.zeros(5))
+        some = np.linspace(0, len(P) - 1, 60).astype(int)
+        np.testing.assert_allclose(_blender_pixels(scene, obj, P[some]), pinhole.reshape(-1, 2)[some], atol=0.05)
+        # ... and with its distortion it puts the raw points on the 2-D tracks, to within the reprojection error
+        # the triangulation reported for that sample (RMS over two views: each view's error is at most sqrt 2 x)
+        uv, _ = cv2.projectPoints(P.reshape(-1, 1, 3), rvec, cam.t, cam.K, cam.dist)
+        miss = np.linalg.norm(uv.reshape(-1, 2) - t2.points[ci, fi][seen], axis=1)
+        assert np.all(miss <= np.sqrt(2.0) * err_px[seen] + 1e-3), (miss.max(), np.median(miss))
+        checked += int(seen.sum())
+    assert checked > 0.8 * 2 * 5 * len(motion.frames)

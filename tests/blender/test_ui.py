@@ -9,14 +9,15 @@ import numpy as np
 import pytest
 
 from blender_env import EXT_MODULE, ROOT, _disable, _enable, ext_module
-from er_helpers import basic_rig, fake_stages, scene_state, synthetic_motion, write_tracks3d_csv
+from er_helpers import (action_fcurves, basic_rig, fake_stages, scene_state, synthetic_motion,
+                        write_tracks3d_csv)
 
 OUR_TYPES = ("ER_JointLimits", "ER_ResultSummary", "ER_SceneSettings", "ER_BoneMapItem", "ER_ObjectSettings",
              "ER_OT_import_capture", "ER_OT_detect_mapping", "ER_OT_load_mapping", "ER_OT_save_mapping",
              "ER_OT_retarget", "ER_OT_reset_limits", "ER_OT_render_contact_sheet", "ER_UL_bone_map",
              "VIEW3D_PT_er_retarget", "VIEW3D_PT_er_capture", "VIEW3D_PT_er_rig", "VIEW3D_PT_er_options",
              "VIEW3D_PT_er_limits", "VIEW3D_PT_er_result",
-             # addon/capture_ops.py (its two PropertyGroups are registered by properties.py)
+             # addon/capture_setup
              "ER_CaptureCamera", "ER_CaptureSetup", "ER_OT_calibrate_cameras", "ER_OT_track_markers",
              "ER_OT_capture_camera_add", "ER_OT_capture_camera_remove", "ER_UL_capture_cameras",
              "VIEW3D_PT_er_capture_setup", "VIEW3D_PT_er_calibrate", "VIEW3D_PT_er_track")
@@ -37,7 +38,8 @@ def test_enable_disable_enable_leaves_nothing(bpy_module):
     assert _ours_on_bpy_types(bpy) == []
     for _ in range(2):
         _enable(bpy)
-        classes = [c for m in ("retarget.props", "retarget.ops", "retarget.panels", "capture_setup.work")
+        classes = [c for m in ("capture_setup.props", "retarget.props", "retarget.ops", "capture_setup.ops",
+                               "retarget.panels", "capture_setup.panels")
                    for c in ext_module(f"addon.{m}").CLASSES]
         assert sorted(c.__name__ for c in classes) == sorted(OUR_TYPES)
         assert all(c.is_registered for c in classes)
@@ -91,17 +93,17 @@ def test_defaults_are_the_papers_and_the_pipelines(ext):
 
     kin = ext_module("core.kinematics")
     pipeline = ext_module("core.pipeline")
-    wf = ext_module("addon.retarget.take")
+    props = ext_module("addon.retarget.props")
     s = bpy.context.scene.effector_retarget
-    lim = ext_module("addon.retarget.props").limits_degrees(s.limits)
+    lim = props.limits_degrees(s.limits)
     np.testing.assert_allclose(kin.JointLimits.from_dict(lim).table, kin.JointLimits.paper().table, atol=1e-4)
     ref = pipeline.SolveOptions()
-    opts = wf.make_solve_options(wf.options_from_settings(s))
+    opts = props.options_from_settings(s)
     for f in ("error_bound", "filter_strength", "ik_every_frame", "reach_tolerance", "align", "scale_mode"):
         assert getattr(opts, f) == pytest.approx(getattr(ref, f)), f
     # a changed bound reaches the solver in degrees
     s.limits.left_arm_theta2_max = math.radians(60.0)
-    opts = wf.make_solve_options(wf.options_from_settings(s))
+    opts = props.options_from_settings(s)
     assert opts.limits.table[0, 1, 1] == pytest.approx(60.0, abs=1e-4)
     bpy.ops.er.reset_limits()
     assert math.degrees(s.limits.left_arm_theta2_max) == pytest.approx(90.0)
@@ -237,33 +239,75 @@ def test_failing_retarget_changes_nothing(ext, tmp_path, monkeypatch):
     assert not s.result.valid
 
 
-def test_retarget_operator_summary_and_progress(ext, tmp_path, monkeypatch):
+def _evaluated_effectors(bpy, ob, mapping, frames):
+    """The rig's five effectors, world, from the depsgraph at each frame (measure.py's definitions: the Head
+    effector is the midpoint of the head bone's head and the head top, hands and feet the bones' heads)."""
+    out = np.empty((len(frames), 5, 3))
+    roles = ("head", "LeftHand", "RightHand", "LeftFoot", "RightFoot")
+    for i, f in enumerate(frames):
+        bpy.context.scene.frame_set(int(f))
+        ev = ob.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        mw = np.array(ev.matrix_world)
+        for j, role in enumerate(roles):
+            pb = ev.pose.bones[mapping[role]]
+            if role == "head":
+                top = ev.pose.bones[mapping["HeadEnd"]].head if mapping.get("HeadEnd") else pb.tail
+                p = 0.5 * (np.array(pb.head) + np.array(top))
+            else:
+                p = np.array(pb.head)
+            out[i, j] = mw[:3, :3] @ p + mw[:3, 3]
+    return out
+
+
+def test_retarget_operator_real_run_summary_and_progress(ext, tmp_path, monkeypatch):
+    """The Retarget button on a synthetic stereo take, nothing faked: the sidebar's figures are the ones an
+    independent run of the core gives (frames, keys, drops and clamps counted by a plain loop, the solver's
+    effector error), and its key deviation is what the depsgraph shows against core FK at every frame."""
     import bpy
 
+    core = {m: ext_module(f"core.{m}") for m in ("pipeline", "kinematics", "outliers", "ik", "sample")}
     ob = basic_rig()
+    paths = core["sample"].write_sample(tmp_path / "take", seconds=2.0, seed=4)
     s = bpy.context.scene.effector_retarget
     s.armature = ob
-    motion = synthetic_motion(n_frames=50)
-    s.tracks3d_path = str(write_tracks3d_csv(tmp_path / "take.csv", motion))
-    calls = fake_stages(monkeypatch, motion=motion)
-    progress = ext_module("addon.common.progress")
+    s.calibration_path, s.tracks2d_path = str(paths["calibration"]), str(paths["tracks2d"])
+    ops = ext_module("addon.retarget.ops")
     seen = []
-    real = progress.wm_progress
-    monkeypatch.setattr(progress, "wm_progress", lambda wm: real(_RecordingWM(seen) if wm is not None else None))
+    real = ops.wm_progress
+    monkeypatch.setattr(ops, "wm_progress", lambda wm: real(_RecordingWM(seen) if wm is not None else None))
     assert bpy.ops.er.retarget(action_name="walk") == {"FINISHED"}
-    r = s.result
-    assert r.valid and r.armature == ob.name and r.action == "walk" and r.frames == 50
-    assert r.keys == 50 and r.dropped == 5 and r.clamps == 3 and r.max_error == pytest.approx(0.004)
-    assert r.max_deviation == pytest.approx(0.012)
     assert ob.animation_data.action.name == "walk"
-    # the detected mapping was saved on the armature; the measured body went to the solver
-    assert ob.effector_retarget.preset == "effector_retarget"
-    body = calls["solve"][0][1]
-    assert 1.4 < body.head_height < 1.8
+    assert ob.effector_retarget.preset == "effector_retarget"   # the detected mapping was saved on the rig
+    mapping = {it.role: it.bone for it in ob.effector_retarget.mapping if it.bone}
+    # the independent run: the core on the same files, for the body measured from the same rig
+    meas = ext_module("addon.retarget.measure").measure_rig(ob, mapping)
+    pl = core["pipeline"]
+    motion = pl.solve(pl.load_capture(calibration=str(paths["calibration"]), tracks2d=str(paths["tracks2d"])),
+                      meas.body, pl.SolveOptions())
+    removed, flags = motion.diagnostics["removed"], motion.diagnostics["clamped"]
+    dropped = sum(1 for row in removed for code in row if code not in (core["outliers"].KEPT,
+                                                                      core["outliers"].MISSING))
+    clamp_bits = core["ik"].REACH_CLAMPED | core["ik"].LIMIT_CLAMPED
+    clamped = sum(1 for row in flags if any(int(f) & clamp_bits for f in row))
+    err = np.asarray(motion.diagnostics["effector_error_m"])
+    r = s.result
+    assert r.valid and r.armature == ob.name and r.action == "walk"
+    assert (r.frames, r.keys, r.dropped, r.clamps) == (len(motion.frames), len(motion.keyframes), dropped, clamped)
+    assert dropped > 0 and r.frames == 120                      # the sample has outliers to drop
+    assert r.max_error == pytest.approx(np.nanmax(err), rel=1e-6)
+    # the deviation the sidebar shows is the depsgraph's: the keyed rig against core FK at every frame
+    got = _evaluated_effectors(bpy, ob, mapping, motion.frames)
+    fk = core["kinematics"].forward_kinematics(motion.spline(motion.frames), meas.body)
+    dev = np.linalg.norm(got - meas.model_to_world_points(fk["effectors"]), axis=-1)
+    assert dev.max() < 2e-3 and r.max_deviation == pytest.approx(dev.max(), abs=2e-5)
+    # the root is keyed exactly at the spline's keys
+    root_keys = sorted({kp.co[0] for fc in action_fcurves(ob.animation_data.action)
+                        if fc.data_path == f'pose.bones["{mapping["root"]}"].location' for kp in fc.keyframe_points})
+    np.testing.assert_allclose(root_keys, motion.keyframes, atol=1e-3)
     # the window manager's progress bar: begun once, increasing to the end, ended
-    assert seen[0] == ("begin", 0, 1000) and seen[-1] == ("end",)
+    assert seen[0] == ("begin", 0, 1000) and seen[-1] == ("end",) and len([e for e in seen if e[0] == "begin"]) == 1
     ups = [e[1] for e in seen if e[0] == "update"]
-    assert len(ups) >= 3 and ups == sorted(ups) and ups[-1] == 1000
+    assert len(ups) >= 10 and ups == sorted(ups) and ups[-1] == 1000
 
 
 class _RecordingWM:
@@ -299,12 +343,12 @@ def test_contact_sheet_shows_the_rig_moving(ext, tmp_path):
     import bpy
 
     report = ext_module("addon.retarget.report")
-    fc = ext_module("addon.common.fcurves")
+    fc = ext_module("addon.common.anim")
     ob = basic_rig()
     for o in list(bpy.data.objects):  # the stand-in mesh path: no skinned mesh
         if o.type == "MESH":
             bpy.data.objects.remove(o)
-    act = fc.new_action(ob, "wave")
+    act = fc.ActionWriter(ob, "wave")
     pb = ob.pose.bones["LeftUpperArm"]
     pb.rotation_mode = "XYZ"
     frames = np.arange(1, 25)
