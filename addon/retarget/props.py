@@ -181,17 +181,22 @@ class ER_ObjectSettings(PropertyGroup):
 
 # -- what the operators read from the settings (one function each) -------------------------------------
 
+def scene_fps(scene) -> float:
+    """The scene's frame rate, frames per second (``render.fps / render.fps_base``)."""
+    return scene.render.fps / scene.render.fps_base
+
+
 def options_from_settings(settings, fps: float = 0.0):
     """Scene.effector_retarget -> the checked core.pipeline.SolveOptions of the panel's fields.
 
-    The panel's Frame Rate is the rate when the capture's files carry none (``fps``, an operator's own Frame
-    Rate, wins when it is not 0). The joint limits go as the degrees table.
+    The panel's Frame Rate is the rate when the capture's files carry none: 0 = the scene's (``fps``, an
+    operator's own Frame Rate, wins when it is not 0). The joint limits go as the degrees table.
     """
     from .options import make_solve_options
 
-    rate = fps or settings.fps
+    rate = fps or settings.fps or scene_fps(settings.id_data)
     return make_solve_options({
-        "fps": float(rate) if rate else None,
+        "fps": float(rate),
         "error_bound": float(settings.error_bound),
         "filter_strength": float(settings.filter_strength),
         "ik_every_frame": bool(settings.ik_every_frame),
