@@ -66,6 +66,6 @@ if __name__ == "__main__":
     sys.stdout.flush()
     sys.stderr.flush()
     if "bpy" in sys.modules and not getattr(sys.modules["bpy"].app, "binary_path", ""):
-        os._exit(code)  # the bpy module can hang or crash at interpreter exit (BLENDER_NOTES.md)
+        os._exit(code)  # the bpy module can hang or crash at interpreter exit (docs/blender_notes.md)
     if code:
         sys.exit(code)

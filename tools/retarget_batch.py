@@ -29,4 +29,4 @@ if __name__ == "__main__":
     code = main()
     sys.stdout.flush()
     sys.stderr.flush()
-    os._exit(code)  # bpy can hang or crash at interpreter exit (BLENDER_NOTES.md)
+    os._exit(code)  # bpy can hang or crash at interpreter exit (docs/blender_notes.md)

@@ -134,7 +134,7 @@ if __name__ == "__main__" and sys.argv[1:2] == ["--probe"]:
     Path(sys.argv[3], "probe.json").write_text(json.dumps(_result), encoding="utf-8")
     sys.stdout.flush()
     sys.stderr.flush()
-    os._exit(0)  # bpy can hang or crash at interpreter exit (BLENDER_NOTES.md)
+    os._exit(0)  # bpy can hang or crash at interpreter exit (docs/blender_notes.md)
 
 
 # ---------------------------------------------------------------------------------------------------
