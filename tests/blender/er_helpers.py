@@ -232,3 +232,57 @@ def user_action(ob, name: str = "UserWalk", frames=(1, 7, 13, 20)):
         pb.location = (0, 0, 0)
         pb.rotation_euler = (0, 0, 0)
     return act
+
+
+# -- independent references for the real pipeline ---------------------------------------------------------
+
+def core_solve(*, body, calibration=None, tracks2d=None, tracks3d=None, fps=None):
+    """The core's own run on a take's files (load_capture + solve with the default options, ``fps`` when the
+    files carry no rate): what the add-on's figures must equal."""
+    pl = ext_module("core.pipeline")
+    cap = pl.load_capture(calibration=calibration and str(calibration), tracks2d=tracks2d and str(tracks2d),
+                          tracks3d=tracks3d and str(tracks3d), fps=fps)
+    return pl.solve(cap, body, pl.SolveOptions(fps=fps))
+
+
+def plain_counts(motion) -> dict:
+    """Frames, spline keys, dropped samples (a removal code other than kept / never seen), clamped frames (a
+    reach or joint-limit bit on any limb) and the largest effector error of a Motion, counted by plain loops."""
+    kept, missing = ext_module("core.outliers").KEPT, ext_module("core.outliers").MISSING
+    ik = ext_module("core.ik")
+    bits = ik.REACH_CLAMPED | ik.LIMIT_CLAMPED
+    dropped = sum(1 for row in motion.diagnostics["removed"] for code in row if code not in (kept, missing))
+    clamped = sum(1 for row in motion.diagnostics["clamped"] if any(int(f) & bits for f in row))
+    err = [float(e) for row in motion.diagnostics["effector_error_m"] for e in row if np.isfinite(e)]
+    return {"frames": len(motion.frames), "keys": len(motion.keyframes), "dropped_samples": dropped,
+            "clamped_frames": clamped, "max_effector_error": max(err)}
+
+
+def evaluated_effectors(ob, mapping: dict, frames) -> np.ndarray:
+    """(F, 5, 3) world: the rig's effectors from the depsgraph at each frame (measure.py's definitions: the Head
+    effector is the midpoint of the head bone's head and the head top, hands and feet the bones' heads)."""
+    import bpy
+
+    out = np.empty((len(frames), 5, 3))
+    roles = ("head", "LeftHand", "RightHand", "LeftFoot", "RightFoot")
+    for i, f in enumerate(frames):
+        bpy.context.scene.frame_set(int(f))
+        ev = ob.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        mw = np.array(ev.matrix_world)
+        for j, role in enumerate(roles):
+            pb = ev.pose.bones[mapping[role]]
+            if role == "head":
+                top = ev.pose.bones[mapping["HeadEnd"]].head if mapping.get("HeadEnd") else pb.tail
+                p = 0.5 * (np.array(pb.head) + np.array(top))
+            else:
+                p = np.array(pb.head)
+            out[i, j] = mw[:3, :3] @ p + mw[:3, 3]
+    return out
+
+
+def rig_deviation(ob, mapping: dict, measurement, motion) -> np.ndarray:
+    """(F, 5) metres: the keyed rig's effectors (depsgraph) against core FK of the motion's spline for the
+    measured body, at every frame of the motion."""
+    fk = ext_module("core.kinematics").forward_kinematics(motion.spline(motion.frames), measurement.body)
+    want = measurement.model_to_world_points(fk["effectors"])
+    return np.linalg.norm(evaluated_effectors(ob, mapping, motion.frames) - want, axis=-1)

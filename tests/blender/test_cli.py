@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from blender_env import ROOT, _disable, _enable, ext_module
-from er_helpers import basic_rig, fake_stages, synthetic_motion, write_tracks3d_csv
+from er_helpers import (basic_rig, core_solve, fake_stages, plain_counts, rig_deviation, synthetic_motion,
+                        write_tracks3d_csv)
 
 
 @pytest.mark.own_extension_cycle
@@ -179,20 +180,32 @@ def test_script_forms(ext, tmp_path):
 
 
 def test_batch_real_pipeline_end_to_end(ext, tmp_path):
-    """The sample take through the real pipeline, measure and retarget, onto the basic rig (no fakes)."""
+    """The sample take through the real pipeline, measure and retarget, onto the basic rig (no fakes): the
+    report's figures are those of an independent run of the core (counted by plain loops), and the saved file's
+    action moves the rig onto core FK, with the deviation the report gives."""
     import bpy
 
     cli = ext_module("addon.cli")
     rig = _save_rig(tmp_path / "rig.blend")
     report = tmp_path / "report.json"
-    rc = cli.cli_command(["retarget", "--rig", str(rig), "--take", str(ROOT / "samples/studio_take/calibration.toml"),
-                          str(ROOT / "samples/studio_take/tracks2d.csv"), "--take-name", "studio",
+    cal, tracks = ROOT / "samples/studio_take/calibration.toml", ROOT / "samples/studio_take/tracks2d.csv"
+    rc = cli.cli_command(["retarget", "--rig", str(rig), "--take", str(cal), str(tracks), "--take-name", "studio",
                           "--out-dir", str(tmp_path), "--report", str(report), "--quiet", "--debug"])
     rep = json.loads(report.read_text())
     assert rc == 0, rep["results"]
-    r = rep["results"][0]
-    assert r["ok"] and r["frames"] > 100 and 0 < r["keys"] < r["frames"]
-    assert r["max_effector_error"] < 0.05
+    (r,) = rep["results"]
+    assert r["ok"] and r["action"] == "studio" and r["preset"] == "effector_retarget"
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "rig_retargeted.blend"))
-    assert "studio" in bpy.data.actions
-    assert np.isfinite(r["rms_effector_error"])
+    ob = bpy.data.objects[r["armature"]]
+    assert ob.animation_data.action.name == "studio"
+    meas = ext_module("addon.retarget.measure").measure_rig(ob, r["mapping"])
+    assert r["body"]["head_height"] == pytest.approx(meas.body.head_height, rel=1e-9)
+    assert r["body"]["lengths"] == pytest.approx(meas.body.lengths, rel=1e-9)
+    motion = core_solve(calibration=cal, tracks2d=tracks, body=meas.body)
+    ref = plain_counts(motion)
+    for k in ("frames", "keys", "dropped_samples", "clamped_frames"):
+        assert r[k] == ref[k], k
+    assert r["frames"] == 480 and r["frame_range"] == [int(motion.frames[0]), int(motion.frames[-1])]
+    assert r["max_effector_error"] == pytest.approx(ref["max_effector_error"], rel=1e-9)
+    dev = rig_deviation(ob, r["mapping"], meas, motion)
+    assert dev.max() < 2e-3 and r["max_rig_deviation"] == pytest.approx(dev.max(), abs=2e-5)

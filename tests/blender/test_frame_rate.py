@@ -4,11 +4,10 @@ carry none, a rate in the panel or the import dialog wins over the scene's, and 
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from blender_env import ext_module
-from er_helpers import basic_rig
+from er_helpers import basic_rig, core_solve, plain_counts
 
 
 def _take(tmp_path, with_rate: bool):
@@ -19,12 +18,6 @@ def _take(tmp_path, with_rate: bool):
     ext_module("core.formats").write_tracks3d(data, path)
     assert ("# fps=" in path.read_text()) == with_rate
     return path
-
-
-def _solved(path, body, fps):
-    """The core's own solve of the file at ``fps`` (the reference the add-on's figures must equal)."""
-    pl = ext_module("core.pipeline")
-    return pl.solve(pl.load_capture(tracks3d=str(path), fps=fps), body, pl.SolveOptions(fps=fps))
 
 
 def _retarget(bpy, ob, path, panel_fps=0.0):
@@ -43,16 +36,16 @@ def test_zero_means_the_scenes_rate(ext, tmp_path):
                                                              .mapping).body
     scene = bpy.context.scene
     scene.render.fps, scene.render.fps_base = 30, 1.001                  # NTSC: 29.97 frames per second
-    ref = _solved(path, body, 30 / 1.001)
-    other = _solved(path, body, 60.0)
+    ref = core_solve(tracks3d=path, body=body, fps=30 / 1.001)
+    other = core_solve(tracks3d=path, body=body, fps=60.0)
     assert len(ref.keyframes) != len(other.keyframes)                   # the rate changes the result
     r = _retarget(bpy, ob, path)
     assert (r.frames, r.keys) == (len(ref.frames), len(ref.keyframes))
-    assert r.max_error == pytest.approx(float(np.nanmax(ref.diagnostics["effector_error_m"])), rel=1e-6)
+    assert r.max_error == pytest.approx(plain_counts(ref)["max_effector_error"], rel=1e-6)
     # a rate in the panel wins over the scene's
     r = _retarget(bpy, ob, path, panel_fps=60.0)
     assert r.keys == len(other.keyframes)
-    assert r.max_error == pytest.approx(float(np.nanmax(other.diagnostics["effector_error_m"])), rel=1e-6)
+    assert r.max_error == pytest.approx(plain_counts(other)["max_effector_error"], rel=1e-6)
 
 
 def test_import_uses_the_scenes_rate_and_keeps_the_files_own(ext, tmp_path):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from blender_env import ROOT, ext_module
-from er_helpers import fake_stages, scene_state, shared_data, synthetic_motion, write_tracks3d_csv
+from er_helpers import core_solve, fake_stages, scene_state, shared_data, synthetic_motion, write_tracks3d_csv
 
 STUDIO = ROOT / "samples" / "studio_take"
 
@@ -196,9 +196,7 @@ def test_import_sample_take_real_pipeline(ext):
 
     cal, tracks = STUDIO / "calibration.toml", STUDIO / "tracks2d.csv"
     assert bpy.ops.er.import_capture(filepath=str(cal), tracks2d=str(tracks), height=1.75) == {"FINISHED"}
-    pl = ext_module("core.pipeline")
-    motion = pl.solve(pl.load_capture(calibration=str(cal), tracks2d=str(tracks)),
-                      ext_module("core.body").default_body(1.75), pl.SolveOptions())
+    motion = core_solve(calibration=cal, tracks2d=tracks, body=ext_module("core.body").default_body(1.75))
     effectors = ext_module("core.names").EFFECTORS
     targets = [bpy.data.objects[f"tracks2d.{e}"] for e in effectors]
     raws = [bpy.data.objects[f"tracks2d.{e}.raw"] for e in effectors]

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from blender_env import EXT_MODULE, ROOT, _disable, _enable, ext_module
-from er_helpers import (action_fcurves, basic_rig, fake_stages, scene_state, synthetic_motion,
-                        write_tracks3d_csv)
+from er_helpers import (action_fcurves, basic_rig, core_solve, fake_stages, plain_counts, rig_deviation,
+                        scene_state, synthetic_motion, write_tracks3d_csv)
 
 OUR_TYPES = ("ER_JointLimits", "ER_ResultSummary", "ER_SceneSettings", "ER_BoneMapItem", "ER_ObjectSettings",
              "ER_OT_import_capture", "ER_OT_detect_mapping", "ER_OT_load_mapping", "ER_OT_save_mapping",
@@ -239,35 +239,14 @@ def test_failing_retarget_changes_nothing(ext, tmp_path, monkeypatch):
     assert not s.result.valid
 
 
-def _evaluated_effectors(bpy, ob, mapping, frames):
-    """The rig's five effectors, world, from the depsgraph at each frame (measure.py's definitions: the Head
-    effector is the midpoint of the head bone's head and the head top, hands and feet the bones' heads)."""
-    out = np.empty((len(frames), 5, 3))
-    roles = ("head", "LeftHand", "RightHand", "LeftFoot", "RightFoot")
-    for i, f in enumerate(frames):
-        bpy.context.scene.frame_set(int(f))
-        ev = ob.evaluated_get(bpy.context.evaluated_depsgraph_get())
-        mw = np.array(ev.matrix_world)
-        for j, role in enumerate(roles):
-            pb = ev.pose.bones[mapping[role]]
-            if role == "head":
-                top = ev.pose.bones[mapping["HeadEnd"]].head if mapping.get("HeadEnd") else pb.tail
-                p = 0.5 * (np.array(pb.head) + np.array(top))
-            else:
-                p = np.array(pb.head)
-            out[i, j] = mw[:3, :3] @ p + mw[:3, 3]
-    return out
-
-
 def test_retarget_operator_real_run_summary_and_progress(ext, tmp_path, monkeypatch):
     """The Retarget button on a synthetic stereo take, nothing faked: the sidebar's figures are the ones an
     independent run of the core gives (frames, keys, drops and clamps counted by a plain loop, the solver's
     effector error), and its key deviation is what the depsgraph shows against core FK at every frame."""
     import bpy
 
-    core = {m: ext_module(f"core.{m}") for m in ("pipeline", "kinematics", "outliers", "ik", "sample")}
     ob = basic_rig()
-    paths = core["sample"].write_sample(tmp_path / "take", seconds=2.0, seed=4)
+    paths = ext_module("core.sample").write_sample(tmp_path / "take", seconds=2.0, seed=4)
     s = bpy.context.scene.effector_retarget
     s.armature = ob
     s.calibration_path, s.tracks2d_path = str(paths["calibration"]), str(paths["tracks2d"])
@@ -281,24 +260,16 @@ def test_retarget_operator_real_run_summary_and_progress(ext, tmp_path, monkeypa
     mapping = {it.role: it.bone for it in ob.effector_retarget.mapping if it.bone}
     # the independent run: the core on the same files, for the body measured from the same rig
     meas = ext_module("addon.retarget.measure").measure_rig(ob, mapping)
-    pl = core["pipeline"]
-    motion = pl.solve(pl.load_capture(calibration=str(paths["calibration"]), tracks2d=str(paths["tracks2d"])),
-                      meas.body, pl.SolveOptions())
-    removed, flags = motion.diagnostics["removed"], motion.diagnostics["clamped"]
-    dropped = sum(1 for row in removed for code in row if code not in (core["outliers"].KEPT,
-                                                                      core["outliers"].MISSING))
-    clamp_bits = core["ik"].REACH_CLAMPED | core["ik"].LIMIT_CLAMPED
-    clamped = sum(1 for row in flags if any(int(f) & clamp_bits for f in row))
-    err = np.asarray(motion.diagnostics["effector_error_m"])
+    motion = core_solve(calibration=paths["calibration"], tracks2d=paths["tracks2d"], body=meas.body)
+    ref = plain_counts(motion)
     r = s.result
     assert r.valid and r.armature == ob.name and r.action == "walk"
-    assert (r.frames, r.keys, r.dropped, r.clamps) == (len(motion.frames), len(motion.keyframes), dropped, clamped)
-    assert dropped > 0 and r.frames == 120                      # the sample has outliers to drop
-    assert r.max_error == pytest.approx(np.nanmax(err), rel=1e-6)
+    assert (r.frames, r.keys, r.dropped, r.clamps) == (ref["frames"], ref["keys"], ref["dropped_samples"],
+                                                       ref["clamped_frames"])
+    assert ref["dropped_samples"] > 0 and r.frames == 120        # the sample has outliers to drop
+    assert r.max_error == pytest.approx(ref["max_effector_error"], rel=1e-6)
     # the deviation the sidebar shows is the depsgraph's: the keyed rig against core FK at every frame
-    got = _evaluated_effectors(bpy, ob, mapping, motion.frames)
-    fk = core["kinematics"].forward_kinematics(motion.spline(motion.frames), meas.body)
-    dev = np.linalg.norm(got - meas.model_to_world_points(fk["effectors"]), axis=-1)
+    dev = rig_deviation(ob, mapping, meas, motion)
     assert dev.max() < 2e-3 and r.max_deviation == pytest.approx(dev.max(), abs=2e-5)
     # the root is keyed exactly at the spline's keys
     root_keys = sorted({kp.co[0] for fc in action_fcurves(ob.animation_data.action)
