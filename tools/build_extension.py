@@ -81,7 +81,8 @@ _WHEEL_OS = (("manylinux", "linux"), ("musllinux", "linux"), ("linux", "linux"),
 _WHEEL_ARCH = {"x86_64": "x64", "amd64": "x64", "arm64": "arm64", "aarch64": "arm64", "universal2": "x64+arm64"}
 
 # What a zip must and must not contain (paths inside the zip).
-REQUIRED = ("__init__.py", MANIFEST, "LICENSE", "core/__init__.py", "addon/__init__.py",
+REQUIRED = ("__init__.py", MANIFEST, "LICENSE", "core/__init__.py", "addon/__init__.py", "addon/common/__init__.py",
+            "addon/retarget/__init__.py", "addon/capture_setup/__init__.py", "addon/cli.py", "addon/batch.py",
             "sample_rigs/mixamo_style.blend", "samples/studio_take/calibration.toml")
 FORBIDDEN_PREFIXES = ("tests/", "tools/", "benchmarks/", "docs/", "out/", "build/", ".git/", ".ci/", ".venv",
                       ".pytest_cache/")

@@ -349,7 +349,7 @@ def test_install_enable_and_retarget_from_the_installed_copy(linux_zip, tmp_path
     assert not Path(seen["numpy"][1]).is_relative_to(res)
     # the code that ran is the installed copy, never the repository's
     files = [Path(f) for f in seen["ext_module_files"]]
-    assert any(f.name == "pipeline.py" for f in files) and any(f.name == "retarget.py" for f in files)
+    assert any(f.name == "pipeline.py" for f in files) and any(f.name == "keyframes.py" for f in files)
     assert all(f.is_relative_to(inst) for f in files), [f for f in files if not f.is_relative_to(inst)]
     assert seen["repo_module_files"] == []
     # the sample retarget wrote keys that move the rig
