@@ -243,10 +243,10 @@ class Result:
 
 def run_ours(rig: str, take: Take, *, evaluate: bool = True) -> tuple[Result, Reference]:
     """Effector Retarget's workflow on a freshly opened rig; returns the result and the take's reference frame."""
-    workflow = ext("addon.retarget.take")
+    take_mod = ext("addon.retarget.take")
     arm = open_rig(rig)
     t0 = time.perf_counter()
-    res = workflow.retarget_take(arm, take.capture, None, action_name="EffectorRetarget", report=lambda m: None)
+    res = take_mod.retarget_take(arm, take.capture, None, action_name="EffectorRetarget", report=lambda m: None)
     seconds = time.perf_counter() - t0
     motion = res.motion
     meas = ext("addon.retarget.measure").measure_rig(arm, res.mapping, compute_rest_channels=False)

@@ -131,12 +131,12 @@ def _gate_solve(monkeypatch, at=0.3):
 def test_job_cancel_mid_solve_changes_nothing(ext, take_dir, monkeypatch):
     import bpy
 
-    workflow = ext_module("addon.retarget.take")
+    take = ext_module("addon.retarget.take")
     cap = _write_take(take_dir)
     ob = _rig_with_user_action()
     before = scene_state([ob.name])
     rec = _gate_solve(monkeypatch)
-    job = workflow.RetargetJob(ob, cap, action_name="take", report=lambda m: None)
+    job = take.RetargetJob(ob, cap, action_name="take", report=lambda m: None)
     rec["job"] = job
     fractions = []
     for _ in range(2000):
@@ -159,17 +159,17 @@ def test_job_cancel_mid_solve_changes_nothing(ext, take_dir, monkeypatch):
 def test_job_steps_to_the_same_result_as_retarget_take(ext, take_dir):
     import bpy
 
-    workflow = ext_module("addon.retarget.take")
+    take = ext_module("addon.retarget.take")
     cap = _write_take(take_dir)
     ob = basic_rig()
-    job = workflow.RetargetJob(ob, cap, action_name="stepped", report=lambda m: None)
+    job = take.RetargetJob(ob, cap, action_name="stepped", report=lambda m: None)
     fractions, n = [], 0
     while not job.step(0.05):
         fractions.append(job.fraction)
         n += 1
         assert n < 5000
     assert job.stage == "done" and job.fraction == 1.0 and np.all(np.diff(fractions) >= 0)
-    sync = workflow.retarget_take(ob, cap, action_name="direct", report=lambda m: None)
+    sync = take.retarget_take(ob, cap, action_name="direct", report=lambda m: None)
     a, b = job.result.summary(), sync.summary()
     assert a["action"] == "stepped" and b["action"] == "direct"
     for k in ("frames", "keys", "frame_range", "dropped_samples", "clamped_frames", "mapping", "body"):
@@ -181,7 +181,7 @@ def test_job_steps_to_the_same_result_as_retarget_take(ext, take_dir):
 
 
 def test_retarget_take_cancelled_by_its_callback_rolls_back(ext, take_dir):
-    workflow = ext_module("addon.retarget.take")
+    take = ext_module("addon.retarget.take")
     Cancelled = ext_module("core.errors").Cancelled
     cap = _write_take(take_dir)
     ob = _rig_with_user_action()
@@ -192,7 +192,7 @@ def test_retarget_take_cancelled_by_its_callback_rolls_back(ext, take_dir):
             raise Cancelled("user stop")
 
     with pytest.raises(Cancelled, match="user stop"):
-        workflow.retarget_take(ob, cap, action_name="take", progress=progress, report=lambda m: None)
+        take.retarget_take(ob, cap, action_name="take", progress=progress, report=lambda m: None)
     assert scene_state([ob.name]) == before
 
 

@@ -58,7 +58,7 @@ def capture(tmp_path_factory):
     from core.boards import Board, render_view
     from core.markers import write_marker_video
 
-    tmp = tmp_path_factory.mktemp("capture_ops")
+    tmp = tmp_path_factory.mktemp("capture_setup")
     cams = _rig()
     board = Board("charuco", BOARD["cols"], BOARD["rows"], BOARD["square_mm"] / 1000, BOARD["marker_mm"] / 1000,
                   BOARD["dictionary"])
