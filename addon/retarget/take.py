@@ -12,7 +12,7 @@ from .capture import CaptureFiles, read_capture
 from .options import checked_options
 
 
-@dataclass
+@dataclass(frozen=True)
 class TakeResult:
     """What one take on one rig produced; ``summary()`` is the JSON report entry."""
 
