@@ -12,7 +12,7 @@ What is measured (details in benchmarks/README_blender.md):
 * The take: ``core.sample.write_sample`` (make_motion + fit_rig + project_capture: 2 cameras, 1 px noise,
   2 % outliers up to 40 px, 3 % dropouts, three 0.3 s gaps in camera 2), written as calibration.toml +
   tracks2d.csv like a user's capture; the ground truth is ``make_motion`` of the same seed.
-* Ours: ``addon.workflow.retarget_take`` (what the Retarget button and the batch CLI run): read the files,
+* Ours: ``addon.retarget.take.retarget_take`` (what the Retarget button and the batch CLI run): read the files,
   measure the rig, solve, write the action (and verify it). Timed from the call to its return; Blender start-up
   and opening the .blend are not counted.
 * Baseline: read the same files, plain per-frame DLT of the undistorted 2-D points (no outlier handling, no
@@ -80,7 +80,7 @@ def load_extension():
 
 
 def ext(name: str):
-    """A submodule of the loaded extension, e.g. ``ext("addon.workflow")``, ``ext("core.sample")``."""
+    """A submodule of the loaded extension, e.g. ``ext("addon.retarget.take")``, ``ext("core.sample")``."""
     return importlib.import_module(f"{load_extension().__name__}.{name}")
 
 
@@ -109,9 +109,10 @@ class Take:
     seconds: float
 
     @property
-    def capture(self) -> dict:
-        return {"calibration": str(self.paths["calibration"]), "tracks2d": str(self.paths["tracks2d"]),
-                "tracks3d": None}
+    def capture(self):
+        """The take's files as the add-on takes them (addon.retarget.capture.CaptureFiles)."""
+        return ext("addon.retarget.capture").CaptureFiles(calibration=str(self.paths["calibration"]),
+                                                          tracks2d=str(self.paths["tracks2d"]))
 
 
 def write_take(out_dir, seconds: float, fps: float = FPS, seed: int = SEED) -> Take:
@@ -150,8 +151,8 @@ def effector_mapping(arm, mapping: dict) -> dict:
     """Bones whose evaluated positions are the effectors: the deform bones on Rigify's generated rig (the
     character's skin follows them in FK and in IK mode), else the retarget mapping itself."""
     if "DEF-spine.006" in arm.data.bones:
-        parents, _ = ext("addon.workflow").rig_bones(arm)
-        return dict(ext("addon.bonemap").preset_mapping("rigify_def", parents).mapping)
+        parents, _ = ext("addon.retarget.mapping").rig_bones(arm)
+        return dict(ext("addon.retarget.bonemap").preset_mapping("rigify_def", parents).mapping)
     return dict(mapping)
 
 
@@ -159,7 +160,7 @@ def rig_effectors(arm, mapping: dict, frames) -> np.ndarray:
     """The rig's five effectors evaluated by the depsgraph at every frame, world space, (F, 5, 3) metres.
 
     Head = midpoint of the head bone's head and its top (HeadEnd's head when mapped, else the head bone's tail),
-    hands and feet = the heads of the hand and foot bones (addon.measure's definitions, on the posed rig)."""
+    hands and feet = the heads of the hand and foot bones (addon.retarget.measure's definitions, on the posed rig)."""
     import bpy
 
     scene = bpy.context.scene
@@ -242,13 +243,13 @@ class Result:
 
 def run_ours(rig: str, take: Take, *, evaluate: bool = True) -> tuple[Result, Reference]:
     """Effector Retarget's workflow on a freshly opened rig; returns the result and the take's reference frame."""
-    workflow = ext("addon.workflow")
+    take_mod = ext("addon.retarget.take")
     arm = open_rig(rig)
     t0 = time.perf_counter()
-    res = workflow.retarget_take(arm, take.capture, None, action_name="EffectorRetarget", report=lambda m: None)
+    res = take_mod.retarget_take(arm, take.capture, None, action_name="EffectorRetarget", report=lambda m: None)
     seconds = time.perf_counter() - t0
     motion = res.motion
-    meas = ext("addon.measure").measure_rig(arm, res.mapping, compute_rest_channels=False)
+    meas = ext("addon.retarget.measure").measure_rig(arm, res.mapping, compute_rest_channels=False)
     ref = Reference(np.asarray(motion.info["alignment"]["world_from_capture"], dtype=np.float64),
                     float(motion.info["scale"]["factor"]), np.asarray(meas.model_to_world), np.asarray(meas.origin))
     frames = np.asarray(motion.frames)
@@ -333,11 +334,11 @@ def make_empties(frames, points_world: np.ndarray, name: str = "Baseline capture
 
     col = bpy.data.collections.new(name)
     bpy.context.scene.collection.children.link(col)
-    fc = ext("addon.fcurves")
+    fc = ext("addon.common.anim")
     empties = {}
     for j, e in enumerate(ext("core.names").EFFECTORS):
         ob = _empty(f"BL.{e}", col)
-        fc.key_vector(fc.new_action(ob, f"BL.{e}"), "location", frames, points_world[:, j], "LINEAR",
+        fc.key_vector(fc.ActionWriter(ob, f"BL.{e}"), "location", frames, points_world[:, j], "LINEAR",
                       group="Object Transforms")
         empties[e] = ob
     return empties
@@ -423,8 +424,7 @@ def run_baseline(rig: str, take: Take, ref: Reference, mapping: dict, *, filtere
         timings[name] = round(t - t0, 4)
         t0 = t
 
-    cap = ext("core.formats").load_capture(calibration=take.capture["calibration"],
-                                           tracks2d=take.capture["tracks2d"])
+    cap = ext("core.formats").load_capture(calibration=take.capture.calibration, tracks2d=take.capture.tracks2d)
     lap("load")
     raw = plain_dlt_undistorted(cap.cameras, cap.tracks2d)
     if filtered:
@@ -434,7 +434,7 @@ def run_baseline(rig: str, take: Take, ref: Reference, mapping: dict, *, filtere
     frames = np.asarray(cap.tracks2d.frames)
     pts = to_character(ref, raw)
     lap("triangulate")
-    meas = ext("addon.measure").measure_rig(arm, mapping, compute_rest_channels=False)
+    meas = ext("addon.retarget.measure").measure_rig(arm, mapping, compute_rest_channels=False)
     empties = make_empties(frames, pts)
     lap("empties")
     bones, how = constrain_rig(arm, mapping, meas, empties)
@@ -537,8 +537,8 @@ def hour_child(take_dir: str, rig: str, method: str = "ours") -> dict:
     take = Take({"calibration": Path(take_dir) / "calibration.toml", "tracks2d": Path(take_dir) / "tracks2d.csv"},
                 None, FPS, 0.0)
     if method == "baseline":
-        mapping = ext("addon.workflow").detect(arm).mapping
-        meas = ext("addon.measure").measure_rig(arm, mapping, compute_rest_channels=False)
+        mapping = ext("addon.retarget.mapping").detect(arm).mapping
+        meas = ext("addon.retarget.measure").measure_rig(arm, mapping, compute_rest_channels=False)
         ref = Reference(np.eye(4), 1.0, np.asarray(meas.model_to_world), np.asarray(meas.origin))
         res = run_baseline(rig, take, ref, mapping, evaluate=False, reopen=False)
         return {"rig": rig, "method": res.method, "frames": int(len(res.frames)), "keys": res.keys,
@@ -552,7 +552,7 @@ def hour_child(take_dir: str, rig: str, method: str = "ours") -> dict:
                 marks[name] = peak_rss_mb()
 
     t0 = time.perf_counter()
-    res = ext("addon.workflow").retarget_take(arm, take.capture, None, action_name="Hour", progress=progress,
+    res = ext("addon.retarget.take").retarget_take(arm, take.capture, None, action_name="Hour", progress=progress,
                                               report=lambda m: None)
     secs = time.perf_counter() - t0
     return {"rig": rig, "method": "Effector Retarget", "frames": res.frames, "keys": action_key_count(arm),

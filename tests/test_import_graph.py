@@ -190,9 +190,7 @@ def test_every_import_names_a_module_that_exists():
     assert not bad, "\n".join(bad)
 
 
-@pytest.mark.xfail(strict=True, reason="the add-on's five-file circle (properties -> capture_ops -> operators -> "
-                                       "workflow -> importer -> workflow) is being removed on the add-on branch "
-                                       "(issue 8); this passes, and so fails strict, once it lands: drop the mark")
 def test_addon_has_no_cycle():
+    """The whole add-on, front ends included, with this scanner too (tests/test_addon_layers.py checks its layers)."""
     g = _graph("addon")
     assert not _cycles(g), "\n".join(_describe(g, c) for c in _cycles(g))

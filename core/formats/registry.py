@@ -18,7 +18,6 @@ API (every front end uses these; nothing else should dispatch on file names):
 from __future__ import annotations
 
 import re
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -446,7 +445,7 @@ def read_tracks3d(path):
     return reader_for(path, "tracks3d").read(path)
 
 
-def load_capture(calibration=None, tracks2d=None, tracks3d=None, *, bodyparts=None, fps=None) -> Capture:
+def load_capture(calibration=None, tracks2d=None, tracks3d=None, *, bodyparts=None) -> Capture:
     """Read a capture: a calibration and 2-D tracks, or 3-D tracks (any registered format).
 
     Parameters
@@ -457,17 +456,11 @@ def load_capture(calibration=None, tracks2d=None, tracks3d=None, *, bodyparts=No
     bodyparts : dict, str or path, optional
         DeepLabCut only: the body part(s) of each effector (see :func:`bodyparts_mapping`); default: common
         DLC / COCO names (core.formats.dlc.DEFAULT_BODYPARTS).
-    fps : float, optional
-        Deprecated and ignored: the frame rate is the option ``SolveOptions.fps`` (``Capture.fps`` is the
-        input's own rate only, so that ``Motion.info["fps_source"]`` says where the rate came from).
 
     Returns
     -------
     core.data.Capture
     """
-    if fps is not None:
-        warnings.warn("load_capture(fps=...) is ignored: give the frame rate as SolveOptions(fps=...)",
-                      DeprecationWarning, stacklevel=2)
     if tracks3d is not None:
         if tracks2d is not None:
             raise InputError(f"give either 3-D tracks ({option_ref('tracks3d')}) or a calibration + 2-D tracks, "

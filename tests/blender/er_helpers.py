@@ -4,12 +4,11 @@
 from __future__ import annotations
 
 import sys
-import types
 from pathlib import Path
 
 import numpy as np
 
-from blender_env import EXT_MODULE, ROOT, ext_module
+from blender_env import ROOT, ext_module
 
 if str(ROOT / "sample_rigs") not in sys.path:
     sys.path.insert(0, str(ROOT / "sample_rigs"))
@@ -55,25 +54,10 @@ def synthetic_motion(n_frames: int = 40, start: int = 1, fps: float = 30.0, came
                   targets, targets.copy(), body, diag, info)
 
 
-def ext_submodule(monkeypatch, name: str):
-    """The extension's submodule ``name`` (``addon.retarget``), or an empty stand-in put in sys.modules
-    (and on its package) for the test when the real one does not exist yet."""
-    full = f"{EXT_MODULE}.{name}"
-    try:
-        return ext_module(name)
-    except ModuleNotFoundError as e:
-        if e.name != full:
-            raise
-    mod = types.ModuleType(full)
-    monkeypatch.setitem(sys.modules, full, mod)
-    parent, _, child = full.rpartition(".")
-    monkeypatch.setattr(sys.modules[parent], child, mod, raising=False)
-    return mod
-
-
 def fake_stages(monkeypatch, motion=None, fail_in_retarget: bool = False):
-    """Replace core.pipeline.solve by one returning ``motion`` and addon.retarget.retarget by a small bulk keyer
-    of the root bone (raising after it wrote its action when ``fail_in_retarget``). Returns the call log."""
+    """Replace core.solver.pipeline.solve by one returning ``motion`` and addon.retarget.keyframes.retarget by a small
+    bulk keyer of the root bone (raising after it wrote its action when ``fail_in_retarget``) that returns a real
+    RetargetResult of what it wrote (its deviation fields: 12 mm max, 5 mm RMS). Returns the call log."""
     import bpy
 
     calls = {"solve": [], "retarget": []}
@@ -96,8 +80,8 @@ def fake_stages(monkeypatch, motion=None, fail_in_retarget: bool = False):
 
     def retarget(armature_obj, motion, mapping, measurement=None, *, action_name=None, progress=None, report=print):
         calls["retarget"].append((armature_obj.name, dict(mapping), action_name))
-        fc = ext_module("addon.fcurves")
-        writer = fc.new_action(armature_obj, action_name or "Take")
+        fc = ext_module("addon.common.anim")
+        writer = fc.ActionWriter(armature_obj, action_name or "Take")
         act = writer.action
         root = mapping["root"]
         path = f'pose.bones["{root}"].location'
@@ -106,11 +90,15 @@ def fake_stages(monkeypatch, motion=None, fail_in_retarget: bool = False):
         if fail_in_retarget:
             bpy.data.objects.new("LeftoverEmpty", None)
             raise RuntimeError("retarget exploded half way")
-        return types.SimpleNamespace(keys_written=n, keyframes=len(motion.frames), action_name=act.name,
-                                     max_deviation_mm=12.0, rms_deviation_mm=5.0, warnings=[])
+        frames = (int(motion.frames[0]), int(motion.frames[-1]))
+        return keyframes.RetargetResult(
+            action_name=act.name, armature=armature_obj.name, keys_written=n, fcurves=3, frames=frames,
+            keyframes=len(motion.keyframes), keys_added={}, max_deviation_mm=12.0, rms_deviation_mm=5.0,
+            per_effector_max_mm={}, predicted_max_mm=12.0, timings={}, warnings=[])
 
+    keyframes = ext_module("addon.retarget.keyframes")
     monkeypatch.setattr(pipeline, "solve", solve)
-    monkeypatch.setattr(ext_submodule(monkeypatch, "addon.retarget"), "retarget", retarget, raising=False)
+    monkeypatch.setattr(keyframes, "retarget", retarget)
     return calls
 
 
@@ -244,3 +232,57 @@ def user_action(ob, name: str = "UserWalk", frames=(1, 7, 13, 20)):
         pb.location = (0, 0, 0)
         pb.rotation_euler = (0, 0, 0)
     return act
+
+
+# -- independent references for the real pipeline ---------------------------------------------------------
+
+def core_solve(*, body, calibration=None, tracks2d=None, tracks3d=None, fps=None):
+    """The core's own run on a take's files (load_capture + solve with the default options, ``fps`` when the
+    files carry no rate): what the add-on's figures must equal."""
+    pl = ext_module("core.solver.pipeline")
+    cap = ext_module("core.formats").load_capture(calibration=calibration and str(calibration),
+                                                  tracks2d=tracks2d and str(tracks2d), tracks3d=tracks3d and str(tracks3d))
+    return pl.solve(cap, body, pl.SolveOptions(fps=fps))
+
+
+def plain_counts(motion) -> dict:
+    """Frames, spline keys, dropped samples (a removal code other than kept / never seen), clamped frames (a
+    reach or joint-limit bit on any limb) and the largest effector error of a Motion, counted by plain loops."""
+    kept, missing = ext_module("core.solver.outliers").KEPT, ext_module("core.solver.outliers").MISSING
+    ik = ext_module("core.solver.ik")
+    bits = ik.REACH_CLAMPED | ik.LIMIT_CLAMPED
+    dropped = sum(1 for row in motion.diagnostics["removed"] for code in row if code not in (kept, missing))
+    clamped = sum(1 for row in motion.diagnostics["clamped"] if any(int(f) & bits for f in row))
+    err = [float(e) for row in motion.diagnostics["effector_error_m"] for e in row if np.isfinite(e)]
+    return {"frames": len(motion.frames), "keys": len(motion.keyframes), "dropped_samples": dropped,
+            "clamped_frames": clamped, "max_effector_error": max(err)}
+
+
+def evaluated_effectors(ob, mapping: dict, frames) -> np.ndarray:
+    """(F, 5, 3) world: the rig's effectors from the depsgraph at each frame (measure.py's definitions: the Head
+    effector is the midpoint of the head bone's head and the head top, hands and feet the bones' heads)."""
+    import bpy
+
+    out = np.empty((len(frames), 5, 3))
+    roles = ("head", "LeftHand", "RightHand", "LeftFoot", "RightFoot")
+    for i, f in enumerate(frames):
+        bpy.context.scene.frame_set(int(f))
+        ev = ob.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        mw = np.array(ev.matrix_world)
+        for j, role in enumerate(roles):
+            pb = ev.pose.bones[mapping[role]]
+            if role == "head":
+                top = ev.pose.bones[mapping["HeadEnd"]].head if mapping.get("HeadEnd") else pb.tail
+                p = 0.5 * (np.array(pb.head) + np.array(top))
+            else:
+                p = np.array(pb.head)
+            out[i, j] = mw[:3, :3] @ p + mw[:3, 3]
+    return out
+
+
+def rig_deviation(ob, mapping: dict, measurement, motion) -> np.ndarray:
+    """(F, 5) metres: the keyed rig's effectors (depsgraph) against core FK of the motion's spline for the
+    measured body, at every frame of the motion."""
+    fk = ext_module("core.solver.kinematics").forward_kinematics(motion.spline(motion.frames), measurement.body)
+    want = measurement.model_to_world_points(fk["effectors"])
+    return np.linalg.norm(evaluated_effectors(ob, mapping, motion.frames) - want, axis=-1)

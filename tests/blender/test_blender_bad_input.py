@@ -14,17 +14,21 @@ from blender_env import ext_module
 from er_helpers import action_fcurves, basic_rig, blend_state, fcurve_bytes, user_action
 
 
+def files(**paths):
+    return ext_module("addon.retarget.capture").CaptureFiles(**paths)
+
+
 @pytest.fixture
-def take(ext, tmp_path) -> dict:
-    """A 1 s, 30 fps 3-D take of the procedural actor, as the capture dict of workflow.retarget_take."""
+def take(ext, tmp_path):
+    """A 1 s, 30 fps 3-D take of the procedural actor, as the CaptureFiles of take.retarget_take."""
     t3 = ext_module("core.sample").make_motion(1.0, 30.0, 1)
     path = tmp_path / "take.csv"
     ext_module("core.formats").write_tracks3d(ext_module("core.data").Tracks3D(t3.frames, t3.points, 30.0), path)
-    return {"tracks3d": str(path)}
+    return files(tracks3d=str(path))
 
 
 def retarget(ob, capture, **kw):
-    return ext_module("addon.workflow").retarget_take(ob, capture, report=lambda m: None, **kw)
+    return ext_module("addon.retarget.take").retarget_take(ob, capture, report=lambda m: None, **kw)
 
 
 def errors():
@@ -46,7 +50,7 @@ def _user_keys(act) -> list:
 def test_missing_mapped_bones(take):
     ob = basic_rig()
     act = user_action(ob)
-    mapping = {r: r for r in ext_module("addon.bonemap").ROLES}
+    mapping = {r: r for r in ext_module("addon.retarget.bonemap").ROLES}
     mapping.update(root="Root", head="Head", LeftHand="NoSuchBone")
     assert_fails_and_changes_nothing(ob, take, errors().RetargetError, r"LeftHand.*NoSuchBone|NoSuchBone.*LeftHand",
                                      mapping=mapping)
@@ -137,7 +141,7 @@ def test_edit_mode_is_refused(take):
     bpy.ops.object.mode_set(mode="OBJECT")
     # and the operator reports the same, leaving the mode as it was
     bpy.context.scene.effector_retarget.armature = ob
-    bpy.context.scene.effector_retarget.tracks3d_path = take["tracks3d"]
+    bpy.context.scene.effector_retarget.tracks3d_path = take.tracks3d
     bpy.ops.object.mode_set(mode="EDIT")
     before = blend_state()
     with pytest.raises(RuntimeError, match="is in Edit Mode"):
@@ -158,7 +162,7 @@ def test_existing_action_is_kept_byte_for_byte(take):
     assert _user_keys(act) == keys
     assert act.use_fake_user, "the replaced action must keep a user, or saving the file would drop it"
     ob.animation_data.action = act
-    bad = dict(take, tracks3d=take["tracks3d"] + ".missing.csv")
+    bad = files(tracks3d=take.tracks3d + ".missing.csv")
     assert_fails_and_changes_nothing(ob, bad, errors().InputError, r"does not exist")
     assert ob.animation_data.action == act and _user_keys(act) == keys
 
@@ -170,7 +174,7 @@ def test_failure_inside_the_solve_changes_nothing(take, tmp_path):
     ob = basic_rig()
     user_action(ob)
     bpy.context.scene.timeline_markers.new("mine", frame=4)
-    text = Path(take["tracks3d"]).read_text().splitlines()
+    text = Path(take.tracks3d).read_text().splitlines()
     header = text[[i for i, s in enumerate(text) if s.startswith("frame")][0]].split(",")
     j = [header.index(c) for c in ("RightFootX", "RightFootY", "RightFootZ")]
     rows = []
@@ -182,7 +186,7 @@ def test_failure_inside_the_solve_changes_nothing(take, tmp_path):
         rows.append(",".join(cells))
     p = tmp_path / "never_seen.csv"
     p.write_text("\n".join(rows) + "\n")
-    assert_fails_and_changes_nothing(ob, {"tracks3d": str(p)}, errors().CaptureError,
+    assert_fails_and_changes_nothing(ob, files(tracks3d=str(p)), errors().CaptureError,
                                      "effector 'RightFoot' is never seen")
 
 
@@ -199,7 +203,7 @@ def test_zero_length_bone(take):
     gone = "LeftForearm" not in ob.data.bones
     if gone:
         assert_fails_and_changes_nothing(ob, take, errors().RetargetError, r"LeftForearm")
-    mapping = {r: r for r in ext_module("addon.bonemap").ROLES}
+    mapping = {r: r for r in ext_module("addon.retarget.bonemap").ROLES}
     mapping.update(root="Root", head="Head", LeftForearm="LeftUpperArm")
     if gone:
         mapping["LeftForearm"] = "LeftUpperArm"
@@ -210,7 +214,7 @@ def test_non_uniform_scale_works_with_a_warning(take):
     ob = basic_rig()
     ob.scale = (1.0, 1.6, 1.0)
     messages = []
-    res = ext_module("addon.workflow").retarget_take(ob, take, report=messages.append)
+    res = ext_module("addon.retarget.take").retarget_take(ob, take, report=messages.append)
     assert any("non-uniform object scale" in m and "apply the scale" in m for m in messages)
     assert res.frames == 30 and ob.animation_data.action.name == res.action
     assert np.isfinite(res.max_rig_deviation)
@@ -226,7 +230,7 @@ def test_operator_failure_leaves_the_blend_unchanged(take, tmp_path):
     bpy.context.scene.timeline_markers.new("cue", frame=9)
     s = bpy.context.scene.effector_retarget
     s.armature = ob
-    s.tracks3d_path = take["tracks3d"]
+    s.tracks3d_path = take.tracks3d
     bpy.ops.er.detect_mapping()
     ob.effector_retarget.mapping[4].bone = "NoSuchBone"
     path = tmp_path / "scene.blend"

@@ -134,7 +134,7 @@ if __name__ == "__main__" and sys.argv[1:2] == ["--probe"]:
     Path(sys.argv[3], "probe.json").write_text(json.dumps(_result), encoding="utf-8")
     sys.stdout.flush()
     sys.stderr.flush()
-    os._exit(0)  # bpy can hang or crash at interpreter exit (BLENDER_NOTES.md)
+    os._exit(0)  # bpy can hang or crash at interpreter exit (docs/blender_notes.md)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -349,7 +349,7 @@ def test_install_enable_and_retarget_from_the_installed_copy(linux_zip, tmp_path
     assert not Path(seen["numpy"][1]).is_relative_to(res)
     # the code that ran is the installed copy, never the repository's
     files = [Path(f) for f in seen["ext_module_files"]]
-    assert any(f.name == "pipeline.py" for f in files) and any(f.name == "retarget.py" for f in files)
+    assert any(f.name == "pipeline.py" for f in files) and any(f.name == "keyframes.py" for f in files)
     assert all(f.is_relative_to(inst) for f in files), [f for f in files if not f.is_relative_to(inst)]
     assert seen["repo_module_files"] == []
     # the sample retarget wrote keys that move the rig

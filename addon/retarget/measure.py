@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.body import Body
-from ..core.errors import InputError
-from ..core.names import EFFECTORS, LIMB_ROOTS
+from ...core.body import Body
+from ...core.errors import InputError
+from ...core.names import EFFECTORS, LIMB_ROOTS
 from . import bonemap
 
 # joint name -> role whose bone HEAD is the joint (the Head effector is computed separately).
@@ -74,7 +74,7 @@ class RigMeasurement:
         World position of the model origin: the floor point under the rest Head effector, so the rest
         Head is at (0, 0, head_height) in the model frame.
     rest_channels : array, shape (15,) or None
-        The rest pose as the paper's 15 channels (core.ik.solve_ik of the rest effectors in the model
+        The rest pose as the paper's 15 channels (core.solver.ik.solve_ik of the rest effectors in the model
         frame); None when the IK could not be imported.
     rest_flags : array of int, shape (4,) or None
         solve_ik's per-limb flags for the rest pose (0 = exact inside the joint limits).
@@ -138,7 +138,7 @@ def measure_rig(armature_obj, mapping: dict, *, compute_rest_channels: bool = Tr
     mapping : dict of str -> str
         role -> bone (bonemap.ROLES required, HeadEnd optional).
     compute_rest_channels : bool
-        Also solve the rest pose for the 15 channels (core.ik).
+        Also solve the rest pose for the 15 channels (core.solver.ik).
 
     Returns
     -------
@@ -222,9 +222,9 @@ def measure_rig(armature_obj, mapping: dict, *, compute_rest_channels: bool = Tr
 
 
 def _with_rest_channels(m: RigMeasurement) -> RigMeasurement:
-    """The measurement with rest_channels (and rest_flags) from core.ik.solve_ik."""
+    """The measurement with rest_channels (and rest_flags) from core.solver.ik.solve_ik."""
     try:
-        from ..core.solver.ik import solve_ik
+        from ...core.solver.ik import solve_ik
     except ImportError as e:  # the IK is part of the core; keep measuring without it
         return RigMeasurement(m.armature, m.mapping, m.body, m.joints, m.floor_z, m.model_to_world, m.origin,
                               None, None, m.notes + [f"rest channels not computed: {e}"])

@@ -3,14 +3,14 @@
 
 Frames (docs/retarget.md)
 -------------------------
-* model: Z up, facing -Y, +X = the character's left (core.kinematics).
+* model: Z up, facing -Y, +X = the character's left (core.solver.kinematics).
 * world: ``p_world = origin + W p_model`` with ``W = model_to_world`` (a rotation; metres = world units).
 * armature: ``p_world = L p_arm + o`` with ``(L, o)`` the armature object's world matrix (rotation and scale,
   possibly non-uniform). The model-to-armature rotation is ``G = polar(L^-1 W)`` (exact when ``L`` is a
   similarity; a non-uniform scale cannot be matched by bone rotations at all and is reported by the caller).
 
 A limb's proximal segment points along ``A(t1, t2) e_x`` in the model with ``A(t1, phi) = Ry(-t1) Rz(-phi)``
-(``A e_x = d(t1, phi)`` of core.kinematics); the distal along ``A(t1, t2 + s t3) e_x`` (s = +1 arms, -1 legs).
+(``A e_x = d(t1, phi)`` of core.solver.kinematics); the distal along ``A(t1, t2 + s t3) e_x`` (s = +1 arms, -1 legs).
 In armature space the proximal bone turns about its head by ``Dp = G A(t1, t2) A_r^T G^T`` relative to rest
 (``A_r`` its rest frame) and the distal bone by ``Dd = G A(t1, t2 + s t3) B_r^T G^T``. With Blender's pose rule
 ``P_b = P_parent R_parent^-1 R_b B_b`` (``R`` = rest ``matrix_local``, ``B`` = ``matrix_basis``) and the trunk
@@ -383,7 +383,7 @@ class LimbRest:
     ----------
     proximal, distal : arrays (4, 4), the bones' rest ``matrix_local`` (armature space, rigid)
     root, mid, end : arrays (3,), shoulder/hip (proximal head), elbow/knee (distal head), wrist/ankle
-    bend_sign : +1 arms, -1 legs (core.kinematics.BEND_SIGN)
+    bend_sign : +1 arms, -1 legs (core.solver.kinematics.BEND_SIGN)
     """
 
     proximal: np.ndarray
