@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import CaptureError, InputError
+from . import up_cues
 from .names import EFFECTORS
 
 HEAD, LHAND, RHAND, LFOOT, RFOOT = range(5)
@@ -27,6 +28,17 @@ MAX_FLOOR_TILT_DEG = 30.0
 """A floor normal further than this from the head-over-feet direction is not trusted."""
 MIN_LEFT_M = 0.02
 """Below this median left-right separation (metres) the facing cannot be told."""
+STANDING_MAX_OFFSET = 0.25
+"""A frame is standing when the head's horizontal distance from the mid-feet is at most this fraction of its
+height above them (14 degrees of lean)."""
+NO_STANDING_HEAD_M = 1.50
+"""Standing head height (metres) assumed for the floor when no frame shows the actor standing (a short adult:
+the floor is then off by foot_height_ratio x the difference, about 1 cm for a 1.9 m tall actor)."""
+SNAP_MIN_DEG = 2.0
+"""In auto mode an axis of the calibration's world this close to the estimated up (degrees) is up."""
+MAX_SNAP_DEG = 10.0
+"""In auto mode an axis of the calibration's world further than this from the estimate is never up
+(unless it is +Z with the feet near z = 0: :func:`is_upright` allows 30 degrees)."""
 
 
 @dataclass(frozen=True)
@@ -42,7 +54,9 @@ class Alignment:
     up_capture : array, shape (3,)
         The up direction in capture coordinates (becomes +Z).
     up_source : str
-        "given", "kept", "floor plane", "floor line + body" or "body".
+        "given", "kept", "calibration world (+Z)" (or another axis of the calibration's world), or the
+        cues that carry the estimate joined by " + ": "cameras", "floor plane", "floor line", "body",
+        "image down" (:func:`estimate_up`).
     floor_capture : float
         Height along ``up_capture`` (capture coordinates, metres) that becomes z = 0.
     floor_source : str
@@ -58,6 +72,17 @@ class Alignment:
     n_floor_samples : int
     notes : tuple of str
         Why choices were made (auto mode, fall-backs).
+    up_bound_deg : float
+        About 95 % bound of the angle error of the up direction estimated from the take and the rig
+        (NaN when up was given, or kept without an estimate).
+    up_cues : tuple of dict
+        Every cue to up (:func:`core.up_cues.cue_report`): name, its own up, its standard deviations,
+        its angle to the estimate, its weight and share of the information.
+    up_estimate : array, shape (3,)
+        The up direction estimated from the take and the rig (capture coordinates; NaN when not
+        estimated). Equal to ``up_capture`` unless a calibration axis, "keep" or "given" won.
+    up_angle_deg : float
+        Angle between ``up_capture`` and ``up_estimate``, degrees (NaN when not estimated).
     """
 
     world_from_capture: np.ndarray
@@ -72,6 +97,10 @@ class Alignment:
     floor_rms_m: float = math.nan
     n_floor_samples: int = 0
     notes: tuple = ()
+    up_bound_deg: float = math.nan
+    up_cues: tuple = ()
+    up_estimate: np.ndarray = dataclasses.field(default_factory=lambda: np.full(3, np.nan))
+    up_angle_deg: float = math.nan
 
     @property
     def rotation(self) -> np.ndarray:
@@ -167,21 +196,20 @@ def _contact_samples(P: np.ndarray) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros((0, 3))
 
 
-def _spread_up(Q: np.ndarray, u0: np.ndarray) -> tuple[np.ndarray, str]:
-    """Up from floor samples Q (n, 3): their plane's normal when they spread in 2-D, the body up u0
-    made orthogonal to their line when in 1-D, u0 otherwise; oriented along u0."""
+def _band_normal(Q: np.ndarray, u0: np.ndarray) -> np.ndarray:
+    """The normal of the band floor samples Q (n, 3) lie in: their plane's normal when they spread in 2-D,
+    u0 made orthogonal to their line when in 1-D, u0 otherwise; oriented along u0."""
     X = Q - Q.mean(axis=0)
     w, V = np.linalg.eigh(X.T @ X / len(Q))                                 # ascending
     n_dirs = int(np.sum(np.sqrt(np.maximum(w, 0.0)) > MIN_SPREAD_M))
     if n_dirs >= 2:
-        cand, src = V[:, 0], "floor plane"
+        cand = V[:, 0]
     elif n_dirs == 1:
-        e1 = V[:, 2]
-        cand, src = u0 - np.dot(u0, e1) * e1, "floor line + body"
+        cand = u0 - np.dot(u0, V[:, 2]) * V[:, 2]
     else:
-        cand, src = u0, "body"
+        cand = u0
     cand = cand / np.linalg.norm(cand)
-    return (cand if np.dot(cand, u0) >= 0 else -cand), src
+    return cand if np.dot(cand, u0) >= 0 else -cand
 
 
 def _foot_samples(P: np.ndarray) -> np.ndarray:
@@ -190,21 +218,15 @@ def _foot_samples(P: np.ndarray) -> np.ndarray:
     return f[np.isfinite(f).all(axis=1)]
 
 
-def _fit_floor(C: np.ndarray, u0: np.ndarray, feet: np.ndarray) -> tuple[np.ndarray, str, np.ndarray, list]:
-    """Refine the body up u0 from foot contact samples C (n, 3). Returns (up, source, inliers, notes).
+def _ransac_floor(C: np.ndarray, u0: np.ndarray, feet: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The floor plane (normal, point) through foot contact samples C (n, 3), or None.
 
     RANSAC (fixed seed, RANSAC_TRIALS triangles of at least MIN_TRIANGLE_M2, normals within
     MAX_FLOOR_TILT_DEG of u0) finds the plane holding the most samples within FLOOR_INLIER_M (among
     near-ties, the lowest) among the planes that at most 1 % of all foot samples ``feet`` (m, 3)
     lie more than FLOOR_INLIER_M below (feet do not go through the floor: this rejects a plane
-    through a line of contacts and a raised, still foot), then :func:`_spread_up` on its inliers,
-    twice. When no plane qualifies (the contacts lie on a line or in one spot) the samples within
-    5 cm of the 10th percentile of their height along u0 go to :func:`_spread_up` instead.
+    through a line of contacts and a raised, still foot).
     """
-    notes: list = []
-    if len(C) < 10:
-        notes.append(f"only {len(C)} foot contact samples: up from the head-over-feet direction")
-        return u0, "body", np.ones(len(C), dtype=bool), notes
     rng = np.random.default_rng(0)
     S = C if len(C) <= 4000 else C[rng.choice(len(C), 4000, replace=False)]
     tri = rng.integers(0, len(S), (RANSAC_TRIALS, 3))
@@ -216,29 +238,130 @@ def _fit_floor(C: np.ndarray, u0: np.ndarray, feet: np.ndarray) -> tuple[np.ndar
     n *= np.sign(n @ u0)[:, None]
     keep = n @ u0 >= math.cos(math.radians(MAX_FLOOR_TILT_DEG))
     a, n = a[ok][keep], n[keep]
-    if len(n):
-        offset = np.einsum("kj,kj->k", a, n)                                 # plane: x . n = offset
-        count = (np.abs(S @ n.T - offset) < FLOOR_INLIER_M).sum(axis=0)
-        Fs = feet if len(feet) <= 8000 else feet[rng.choice(len(feet), 8000, replace=False)]
-        below = ((Fs @ n.T - offset) < -FLOOR_INLIER_M).mean(axis=0)
-        a, n, offset, count = a[below <= 0.01], n[below <= 0.01], offset[below <= 0.01], count[below <= 0.01]
-    if len(n):
-        near = np.flatnonzero(count >= 0.95 * count.max())
-        best = near[np.argmin(offset[near])]
-        u, c0 = n[best], a[best]
-        for _ in range(2):
+    if not len(n):
+        return None
+    offset = np.einsum("kj,kj->k", a, n)                                     # plane: x . n = offset
+    count = (np.abs(S @ n.T - offset) < FLOOR_INLIER_M).sum(axis=0)
+    Fs = feet if len(feet) <= 8000 else feet[rng.choice(len(feet), 8000, replace=False)]
+    below = ((Fs @ n.T - offset) < -FLOOR_INLIER_M).mean(axis=0)
+    ok = below <= 0.01
+    if not ok.any():
+        return None
+    a, n, offset, count = a[ok], n[ok], offset[ok], count[ok]
+    near = np.flatnonzero(count >= 0.95 * count.max())
+    best = near[np.argmin(offset[near])]
+    return n[best], a[best]
+
+
+def _floor_inliers(C: np.ndarray, u0: np.ndarray, feet: np.ndarray) -> np.ndarray:
+    """Which foot contact samples C (n, 3) lie on the floor: within FLOOR_INLIER_M of the plane
+    :func:`_ransac_floor` finds, refined twice by :func:`_band_normal` of its inliers; when no plane
+    qualifies (the contacts lie on a line or in one spot), those within 5 cm of the 10th percentile of
+    their height along u0. Returns a boolean mask, shape (n,)."""
+    plane = _ransac_floor(C, u0, feet)
+    if plane is not None:
+        u, c0 = plane
+        for _ in range(3):
             inl = np.abs((C - c0) @ u) < FLOOR_INLIER_M
             if inl.sum() < 10:
                 break
-            u, src = _spread_up(C[inl], u0)
-            c0 = C[inl].mean(axis=0)
+            u, c0 = _band_normal(C[inl], u0), C[inl].mean(axis=0)
         else:
-            inl = np.abs((C - c0) @ u) < FLOOR_INLIER_M
-            return u, src, inl, notes
+            return inl
     h = C @ u0
-    inl = np.abs(h - np.percentile(h, 10)) <= 0.05
-    u, src = _spread_up(C[inl], u0)
-    return u, src, inl, notes
+    return np.abs(h - np.percentile(h, 10)) <= 0.05
+
+
+@dataclass(frozen=True)
+class UpEstimate:
+    """The up direction from the take (and the rig), before the policy of :func:`align` picks one.
+
+    Attributes
+    ----------
+    up : array, shape (3,), capture coordinates
+    source : str
+        The cues that carry the estimate (:func:`core.up_cues.source_name`), or "given" / "kept".
+    bound_deg : float
+        About 95 % bound of the angle error (NaN when up was given or kept).
+    cues : tuple of dict
+        :func:`core.up_cues.cue_report` of every cue.
+    contacts : array, shape (n, 3)
+        Foot contact samples.
+    inliers : array of bool, shape (n,)
+        The contacts on the floor.
+    notes : tuple of str
+    estimate : array, shape (3,) or None
+        The estimate from the take and the rig (equal to ``up`` unless the policy chose another).
+    """
+
+    up: np.ndarray
+    source: str
+    bound_deg: float
+    cues: tuple
+    contacts: np.ndarray
+    inliers: np.ndarray
+    notes: tuple = ()
+    estimate: np.ndarray | None = None
+
+
+def _combine_with_floor(base: list, C: np.ndarray, feet: np.ndarray, sign: np.ndarray):
+    """Combine the cues ``base`` with the floor the contacts C show, twice (the floor inliers depend on up)."""
+    comb = up_cues.combine(base, sign)
+    cues, inl = base, np.zeros(len(C), dtype=bool)
+    if len(C) < 10:
+        return comb, cues, inl
+    for _ in range(2):
+        inl = _floor_inliers(C, comb.up, feet)
+        fc = up_cues.floor_cue(C[inl], comb.up, MIN_SPREAD_M) if inl.sum() >= 10 else None
+        cues = base + ([fc] if fc is not None else [])
+        comb = up_cues.combine(cues, sign)
+    return comb, cues, inl
+
+
+def estimate_up(points: np.ndarray, cameras=None) -> UpEstimate:
+    """Up from every cue the capture holds, each weighted by its measured reliability.
+
+    Cues (:mod:`core.up_cues`): the cameras (up is perpendicular to their image x-axes when mounted
+    without roll; the roll spread is measured on the rig, and only the directions the axes fix count),
+    the floor under the feet (the plane or line of the foot contact samples, see :func:`_floor_inliers`),
+    the body (the mean head-over-feet direction, BODY_SIGMA_DEG) and, where nothing else fixes a
+    direction, the cameras' mean image "down". They are combined by weighted least squares with
+    outvoted cues down-weighted (:func:`core.up_cues.combine`).
+
+    Parameters
+    ----------
+    points : array, shape (F, 5, 3), metres, capture world; NaN = missing
+    cameras : list of Camera, optional
+        The calibration (capture world), when the take was triangulated.
+
+    Returns
+    -------
+    UpEstimate
+    """
+    P = _check_points(points)
+    u_body = _body_up(P)
+    cam, notes = up_cues.camera_cue(cameras, u_body)
+    base = [c for c in (cam, up_cues.body_cue(u_body)) if c is not None]
+    if not base:
+        raise CaptureError("cannot estimate the up direction: the Head and a foot are never seen in the same "
+                           "frame (give the up direction, or keep the calibration's world)")
+    down = up_cues.image_down_cue(cameras)
+    sign = u_body if u_body is not None else (cam.up if cam.up is not None else down.up)
+    C = _contact_samples(P)
+    if len(C) < 10:
+        notes.append(f"only {len(C)} foot contact samples: no floor cue")
+    comb, cues, inl = _combine_with_floor(base, C, _foot_samples(P), sign)
+    if comb.sigma_deg > up_cues.IMAGE_DOWN_SIGMA_DEG and down is not None:
+        comb, cues, inl = _combine_with_floor(base + [down], C, _foot_samples(P), sign)
+    if not math.isfinite(comb.sigma_deg):
+        raise CaptureError("cannot estimate the up direction: the cues fix it in one direction only (give the "
+                           "up direction, or keep the calibration's world)")
+    src = up_cues.source_name(cues, comb)
+    report = up_cues.cue_report(cues, comb)
+    notes.append(f"up from {src}: within {comb.bound_deg:.1f} degrees (95 %)")
+    notes += [f"the {r['cue']} cue is {r['angle_deg']:.1f} degrees from the others: outvoted (weight {r['weight']:.2f})"
+              for r in report if r["weight"] < 0.5]
+    return UpEstimate(comb.up, src, comb.bound_deg, report, C, inl, tuple(notes), comb.up)
 
 
 def _heading(P_level: np.ndarray) -> tuple[float, str]:
@@ -264,6 +387,7 @@ def estimate_alignment(
     foot_height_ratio: float | None = None,
     center: bool = False,
     mode: str = "estimate",
+    cameras=None,
 ) -> Alignment:
     """Estimate the transform capture world -> model frame from the take itself.
 
@@ -273,9 +397,9 @@ def estimate_alignment(
     foot_height : float
         Height of the foot effectors above the floor when standing (core.body.standing_foot_height).
     up : 3-vector, optional
-        The up direction in capture coordinates. Estimated when None: the mean head-over-feet
-        direction, refined by the floor under the feet (samples where a foot is still, fitted by a
-        plane in shrinking height bands); see docs/pipeline_stages_1_3.md.
+        The up direction in capture coordinates. Estimated when None (:func:`estimate_up`: the
+        cameras, the floor under the feet and the body, each weighted by its measured reliability);
+        see docs/pipeline_stages_1_3.md.
     facing : 3-vector or "keep", optional
         The actor's forward direction in capture coordinates; "keep": no rotation about up. Estimated
         when None: the median of left-minus-right hands plus that of feet, projected on the floor,
@@ -291,62 +415,79 @@ def estimate_alignment(
         Also move the median head position over the take to x = y = 0.
     mode : str
         Recorded in the result ("estimate"; :func:`align` passes "keep").
+    cameras : list of Camera, optional
+        The calibration the points were triangulated with: a cue to up (:func:`estimate_up`).
 
     Returns
     -------
     Alignment
     """
     P = _check_points(points)
-    notes: list = []
-    floor_rms, n_floor, level = math.nan, 0, math.nan
-    u0 = _body_up(P)
-    if up is not None:
-        u, up_src = _unit(up, "up"), "given"
-        C = _contact_samples(P)
-        inl = np.ones(len(C), dtype=bool)
-    else:
-        if u0 is None:
-            raise CaptureError("cannot estimate the up direction: the Head and a foot are never seen in the same "
-                               "frame (give the up direction, or keep the calibration's world)")
-        C = _contact_samples(P)
-        u, up_src, inl, n = _fit_floor(C, u0, _foot_samples(P))
-        notes += n
-    if floor is not None:
-        z0, floor_src = float(floor), "given"
-    else:
-        if len(C) == 0:
-            raise CaptureError("cannot find the floor: the feet are never seen (give the floor height, or keep "
-                               "the calibration's world)")
-        h = C @ u
-        lv = np.percentile(h, 10)
-        sel = inl & (np.abs(h - lv) <= 0.05) if inl.any() else np.abs(h - lv) <= 0.05
-        level = float(np.median(h[sel]))
-        floor_rms = float(np.sqrt(np.mean((h[sel] - level) ** 2)))
-        n_floor = int(sel.sum())
-        if foot_height_ratio is not None:
-            r = float(foot_height_ratio)
-            if not (0.0 <= r < 0.5):
-                raise InputError(f"foot_height_ratio must be in [0, 0.5), got {foot_height_ratio!r}")
-            D, how = _head_over_feet(P, u, level)
-            z0, floor_src = level - r * D / (1.0 - r), "feet + head ratio"
-            notes.append(f"head {D:.3f} m above the feet's contact level ({how})")
-        else:
-            z0, floor_src = level - float(foot_height), "feet"
-    R_up = rotation_to_z(u)
+    est = _given_up(P, up, "given") if up is not None else estimate_up(P, cameras)
+    return _alignment_from(P, est, mode, foot_height, facing, floor, foot_height_ratio, center)
+
+
+def _given_up(P: np.ndarray, up, source: str, data: UpEstimate | None = None) -> UpEstimate:
+    """An UpEstimate for an up direction decided elsewhere ("given", "kept", a calibration axis), holding
+    the data estimate's cues and bound when there is one; every contact sample counts as floor."""
+    u = _unit(up, "up")
+    C = data.contacts if data is not None else _contact_samples(P)
+    if data is None:
+        return UpEstimate(u, source, math.nan, (), C, np.ones(len(C), dtype=bool))
+    return UpEstimate(u, source, data.bound_deg, data.cues, C, np.ones(len(C), dtype=bool), data.notes,
+                      data.estimate)
+
+
+def _floor_level(P, u, est: UpEstimate, foot_height, foot_height_ratio) -> tuple:
+    """(floor along u, source, contact level, RMS, n samples, notes) from the contacts of ``est``."""
+    C, inl = est.contacts, est.inliers
+    if len(C) == 0:
+        raise CaptureError("cannot find the floor: the feet are never seen (give the floor height, or keep "
+                           "the calibration's world)")
+    h = C @ u
+    lv = np.percentile(h, 10)
+    sel = inl & (np.abs(h - lv) <= 0.05) if inl.any() else np.abs(h - lv) <= 0.05
+    level = float(np.median(h[sel]))
+    rms = float(np.sqrt(np.mean((h[sel] - level) ** 2)))
+    if foot_height_ratio is None:
+        return level - float(foot_height), "feet", level, rms, int(sel.sum()), []
+    r = float(foot_height_ratio)
+    if not (0.0 <= r < 0.5):
+        raise InputError(f"foot_height_ratio must be in [0, 0.5), got {foot_height_ratio!r}")
+    D, how = _head_over_feet(P, u, level)
+    return (level - r * D / (1.0 - r), "feet + head ratio", level, rms, int(sel.sum()),
+            [f"head {D:.3f} m above the feet's contact level ({how})"])
+
+
+def _facing_heading(P: np.ndarray, R_up: np.ndarray, facing) -> tuple[float, str]:
+    """Rotation about Z (degrees) after levelling by R_up, and its source."""
     if isinstance(facing, str):
         if facing != "keep":
             raise InputError(f"facing must be a 3-vector, 'keep' or None, got {facing!r}")
-        heading, face_src = 0.0, "kept"
-    elif facing is not None:
+        return 0.0, "kept"
+    if facing is not None:
         f = R_up @ _unit(facing, "facing")
         if np.linalg.norm(f[:2]) < 1e-6:
             raise InputError("facing is parallel to up: give a horizontal forward direction")
         left = np.cross([0.0, 0.0, 1.0], f)
-        heading, face_src = -math.degrees(math.atan2(left[1], left[0])), "given"
+        return -math.degrees(math.atan2(left[1], left[0])), "given"
+    return _heading(P @ R_up.T)
+
+
+def _alignment_from(P, est: UpEstimate, mode, foot_height, facing, floor, foot_height_ratio, center) -> Alignment:
+    """The Alignment for the up direction ``est.up``: floor, heading, transform."""
+    u = est.up
+    notes: list = list(est.notes)
+    floor_rms, n_floor, level = math.nan, 0, math.nan
+    if floor is not None:
+        z0, floor_src = float(floor), "given"
     else:
-        heading, face_src = _heading(P @ R_up.T)
-        if face_src.startswith("ambiguous"):
-            notes.append("left and right hands/feet are not separated over the take: the heading is kept")
+        z0, floor_src, level, floor_rms, n_floor, n = _floor_level(P, u, est, foot_height, foot_height_ratio)
+        notes += n
+    R_up = rotation_to_z(u)
+    heading, face_src = _facing_heading(P, R_up, facing)
+    if face_src.startswith("ambiguous"):
+        notes.append("left and right hands/feet are not separated over the take: the heading is kept")
     R = _rot_z(heading) @ R_up
     t = np.array([0.0, 0.0, -z0])
     if center:
@@ -357,22 +498,38 @@ def estimate_alignment(
     M = np.eye(4)
     M[:3, :3] = R
     M[:3, 3] = t
-    return Alignment(M, mode, u, up_src, float(z0), floor_src, level, float(heading), face_src,
-                     floor_rms, n_floor, tuple(notes))
+    data = np.full(3, np.nan) if est.estimate is None else np.asarray(est.estimate, dtype=np.float64)
+    ang = up_cues.angle_deg(u, data) if est.estimate is not None else math.nan
+    return Alignment(M, mode, u, est.source, float(z0), floor_src, level, float(heading), face_src,
+                     floor_rms, n_floor, tuple(notes), est.bound_deg, est.cues, data, ang)
 
 
 def _head_over_feet(P: np.ndarray, u: np.ndarray, level: float) -> tuple[float, str]:
-    """Median head height above the contact level over frames where both feet are within 8 cm of it."""
+    """The actor's standing head height above the feet's contact level, metres, and how it was found.
+
+    The median over standing frames: both feet within 8 cm of the level and the head over them (its
+    horizontal distance from the mid-feet at most STANDING_MAX_OFFSET of its height: a seated actor's
+    feet are 0.4 m in front of the head). With fewer than 10 such frames, the 80th percentile of the
+    head height over the take, but at least NO_STANDING_HEAD_M (a seated take shows no standing height).
+    """
     head = P[:, HEAD] @ u - level
     feet = P[:, [LFOOT, RFOOT]] @ u - level
+    mid = np.nanmean(P[:, [LFOOT, RFOOT]], axis=1) if np.isfinite(P[:, [LFOOT, RFOOT]]).any() else P[:, LFOOT]
+    v = P[:, HEAD] - mid
+    side = np.linalg.norm(v - np.outer(v @ u, u), axis=1)
     with np.errstate(invalid="ignore"):
-        standing = np.all(np.abs(feet) <= 0.08, axis=1) & np.isfinite(head)
+        standing = (np.all(np.abs(feet) <= 0.08, axis=1) & np.isfinite(head)
+                    & (side <= STANDING_MAX_OFFSET * np.abs(v @ u)))
     if standing.sum() >= 10:
         return float(np.median(head[standing])), f"median over {int(standing.sum())} standing frames"
     ok = np.isfinite(head)
     if not ok.any():
         raise CaptureError("the Head is never seen: the floor cannot be placed from the head height")
-    return float(np.percentile(head[ok], 80)), "80th percentile over the take"
+    p80 = float(np.percentile(head[ok], 80))
+    if p80 < NO_STANDING_HEAD_M:
+        return NO_STANDING_HEAD_M, (f"no standing frames (head at most {p80:.2f} m up, e.g. seated): "
+                                    f"{NO_STANDING_HEAD_M} m assumed")
+    return p80, "no standing frames: 80th percentile over the take"
 
 
 def is_upright(points: np.ndarray, max_tilt_deg: float = 30.0, max_floor_offset_m: float = 0.3) -> bool:
@@ -396,6 +553,44 @@ def is_upright(points: np.ndarray, max_tilt_deg: float = 30.0, max_floor_offset_
     return bool(abs(np.nanpercentile(fz, 5)) <= max_floor_offset_m)
 
 
+def _nearest_axis(u: np.ndarray) -> tuple[np.ndarray, str, float]:
+    """The axis of the capture world (+-X, +-Y, +-Z) nearest the unit vector u: (axis, name, angle in degrees)."""
+    i = int(np.argmax(np.abs(u)))
+    axis = np.zeros(3)
+    axis[i] = 1.0 if u[i] > 0 else -1.0
+    return axis, ("+" if u[i] > 0 else "-") + "XYZ"[i], up_cues.angle_deg(axis, u)
+
+
+def _try_estimate_up(P: np.ndarray, cameras) -> UpEstimate | None:
+    try:
+        return estimate_up(P, cameras)
+    except CaptureError:
+        return None
+
+
+def _auto_up(P: np.ndarray, cameras) -> tuple[str, UpEstimate, str]:
+    """The auto policy: (mode, up, note). The calibration's own world wins where it is plausibly upright:
+    its +Z with the feet near z = 0 (:func:`is_upright`) is kept when it lies within the estimate's
+    bound (at least SNAP_MIN_DEG, at most the 30 degrees is_upright allows); any axis of it is used
+    (the floor still from the feet) within that bound, at most MAX_SNAP_DEG; else the estimate."""
+    upright = is_upright(P)
+    data = _try_estimate_up(P, cameras)
+    if data is None:
+        if upright:
+            return "keep", _given_up(P, (0.0, 0.0, 1.0), "kept"), "auto: no estimate of up; the capture world is " \
+                "Z-up with the feet near z = 0: keep"
+        data = estimate_up(P, cameras)                                     # raises the reason
+    axis, name, ang = _nearest_axis(data.up)
+    tol = max(SNAP_MIN_DEG, data.bound_deg)
+    where = f"the calibration's {name} is {ang:.1f} degrees from the estimate (bound {data.bound_deg:.1f})"
+    if name == "+Z" and upright and ang <= min(tol, 30.0):
+        return "keep", _given_up(P, axis, "kept", data), f"auto: {where}, the feet near z = 0: keep"
+    if ang <= min(tol, MAX_SNAP_DEG):
+        return "estimate", _given_up(P, axis, f"calibration world ({name})", data), \
+            f"auto: {where}: its {name} is up, the floor from the feet"
+    return "estimate", data, f"auto: {where}: estimate"
+
+
 def align(
     points: np.ndarray,
     mode: str = "auto",
@@ -406,37 +601,47 @@ def align(
     foot_height: float = 0.0,
     foot_height_ratio: float | None = None,
     center: bool = False,
+    cameras=None,
 ) -> Alignment:
     """The alignment policy of the product.
 
     * ``"keep"``: the calibration defined the world (e.g. the board lay on the floor): +Z stays up
       and z = 0 stays the floor, exactly. Only the heading is estimated (a rotation about Z making
       the actor face -Y, which the trunk-less model needs); ``facing="keep"`` keeps even that, so
-      ``align(P, "keep", facing="keep")`` is the identity.
-    * ``"estimate"``: up, floor and facing are all estimated from the take
-      (:func:`estimate_alignment`).
-    * ``"auto"``: "keep" when :func:`is_upright` says the world already is Z-up with the feet near
-      z = 0, else "estimate".
+      ``align(P, "keep", facing="keep")`` is the identity. The estimate is still reported
+      (``up_estimate``, ``up_angle_deg``) when the take allows one.
+    * ``"estimate"``: up, floor and facing are all estimated from the take and the rig
+      (:func:`estimate_up`, :func:`estimate_alignment`).
+    * ``"auto"``: the calibration's own world where it is plausibly upright, the estimate otherwise
+      (:func:`_auto_up`): "keep" when its +Z lies within the estimate's bound and the feet are near
+      z = 0 (:func:`is_upright`); its nearest axis as up (floor from the feet) when that lies within
+      the bound (at least SNAP_MIN_DEG, at most MAX_SNAP_DEG, e.g. CMU Panoptic's -Y); else "estimate".
 
-    ``up``, ``floor`` and ``facing`` override the estimate in every mode. Other parameters: see
+    ``up``, ``floor`` and ``facing`` override the estimate in every mode. ``cameras`` (the
+    calibration the points were triangulated with) is a cue to up. Other parameters: see
     :func:`estimate_alignment`.
     """
     if mode not in ("auto", "keep", "estimate"):
         raise InputError(f"align mode must be 'auto', 'keep' or 'estimate', got {mode!r}")
     P = _check_points(points)
     notes: tuple = ()
-    if mode == "auto":
-        upright = is_upright(P)
-        mode = "keep" if upright else "estimate"
-        notes = (f"auto: the capture world {'is' if upright else 'is not'} Z-up with the feet near z = 0: {mode}",)
-    if mode == "estimate":
-        a = estimate_alignment(P, foot_height, up, facing, floor=floor, foot_height_ratio=foot_height_ratio,
-                               center=center, mode="estimate")
+    if up is not None:
+        if mode == "auto":
+            mode = "keep" if is_upright(P) else "estimate"
+            notes = (f"auto: the capture world {'is' if mode == 'keep' else 'is not'} Z-up with the feet near "
+                     f"z = 0: {mode}",)
+        est = _given_up(P, up, "given", _try_estimate_up(P, cameras))
+    elif mode == "keep":
+        est = _given_up(P, (0.0, 0.0, 1.0), "kept", _try_estimate_up(P, cameras))
+    elif mode == "estimate":
+        est = estimate_up(P, cameras)
     else:
-        a = estimate_alignment(P, foot_height, (0.0, 0.0, 1.0) if up is None else up, facing,
-                               floor=0.0 if floor is None else floor, center=center, mode="keep")
-        a = dataclasses.replace(a, up_source="kept" if up is None else "given",
-                                floor_source="kept" if floor is None else "given")
+        mode, est, note = _auto_up(P, cameras)
+        notes = (note,)
+    if mode == "keep" and floor is None:
+        a = _alignment_from(P, est, "keep", foot_height, facing, 0.0, None, center)
+        return dataclasses.replace(a, floor_source="kept", notes=notes + a.notes)
+    a = _alignment_from(P, est, mode, foot_height, facing, floor, foot_height_ratio, center)
     return dataclasses.replace(a, notes=notes + a.notes)
 
 
