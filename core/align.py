@@ -148,14 +148,17 @@ def _unit(v, what: str) -> np.ndarray:
     return a / np.linalg.norm(a)
 
 
-def _body_up(P: np.ndarray) -> np.ndarray | None:
-    """Normalised mean of the unit head-over-feet vectors (mid-feet, else either foot); None if never seen."""
+def _mid_feet(P: np.ndarray) -> np.ndarray:
+    """Per frame the mean of the seen feet, shape (F, 3); NaN where neither is seen."""
     f = P[:, [LFOOT, RFOOT]]
     seen = np.isfinite(f).all(axis=2)                                         # (F, 2)
-    n = seen.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        feet = np.where(seen[..., None], f, 0.0).sum(axis=1) / n[:, None]     # NaN where no foot
-    v = P[:, HEAD] - feet
+        return np.where(seen[..., None], f, 0.0).sum(axis=1) / seen.sum(axis=1)[:, None]
+
+
+def _body_up(P: np.ndarray) -> np.ndarray | None:
+    """Normalised mean of the unit head-over-feet vectors (mid-feet, else either foot); None if never seen."""
+    v = P[:, HEAD] - _mid_feet(P)
     ok = np.isfinite(v).all(axis=1)
     if not ok.any():
         return None
@@ -514,8 +517,7 @@ def _head_over_feet(P: np.ndarray, u: np.ndarray, level: float) -> tuple[float, 
     """
     head = P[:, HEAD] @ u - level
     feet = P[:, [LFOOT, RFOOT]] @ u - level
-    mid = np.nanmean(P[:, [LFOOT, RFOOT]], axis=1) if np.isfinite(P[:, [LFOOT, RFOOT]]).any() else P[:, LFOOT]
-    v = P[:, HEAD] - mid
+    v = P[:, HEAD] - _mid_feet(P)
     side = np.linalg.norm(v - np.outer(v @ u, u), axis=1)
     with np.errstate(invalid="ignore"):
         standing = (np.all(np.abs(feet) <= 0.08, axis=1) & np.isfinite(head)
@@ -591,6 +593,17 @@ def _auto_up(P: np.ndarray, cameras) -> tuple[str, UpEstimate, str]:
     return "estimate", data, f"auto: {where}: estimate"
 
 
+def _disagreement(est: UpEstimate) -> tuple:
+    """A note when an up that was given or kept lies outside the estimate's bound (at least SNAP_MIN_DEG)."""
+    if est.estimate is None:
+        return ()
+    ang = up_cues.angle_deg(est.up, est.estimate)
+    if ang <= max(SNAP_MIN_DEG, est.bound_deg):
+        return ()
+    return (f"the {est.source} up is {ang:.1f} degrees from the estimate from the take (bound {est.bound_deg:.1f}): "
+            "check the calibration's world or the up option",)
+
+
 def align(
     points: np.ndarray,
     mode: str = "auto",
@@ -633,6 +646,8 @@ def align(
         est = _given_up(P, up, "given", _try_estimate_up(P, cameras))
     elif mode == "keep":
         est = _given_up(P, (0.0, 0.0, 1.0), "kept", _try_estimate_up(P, cameras))
+    if mode == "keep" or up is not None:
+        notes += _disagreement(est)
     elif mode == "estimate":
         est = estimate_up(P, cameras)
     else:

@@ -188,7 +188,7 @@ def solve(capture: Capture, body: Body, options: SolveOptions | None = None, pro
 
     # 2. world alignment ----------------------------------------------------------------------------
     foot_ratio = standing_foot_height(body) / body.head_height
-    alignment = align_mod.align(raw, mode=opt.align, up=opt.up, foot_height_ratio=foot_ratio)
+    alignment = align_mod.align(raw, mode=opt.align, up=opt.up, foot_height_ratio=foot_ratio, cameras=cameras)
     P = align_mod.apply_alignment(alignment, raw)
     if cameras is not None:
         cameras = align_mod.align_cameras(alignment, cameras)

@@ -7,6 +7,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.stats import f as f_dist
 
 CAMERA_ROLL_PRIOR_DEG = 2.0
 """Typical roll of a camera mounted by hand (degrees): the prior of the roll spread estimated from the rig."""
@@ -16,11 +17,15 @@ MIN_CAMERA_ROLL_DEG = 0.25
 """Smallest roll spread assumed (degrees): calibration error and mount play."""
 MAX_CAMERA_ROLL_DEG = 30.0
 """A camera whose horizontal image axis is further than this from horizontal is not used (degrees)."""
-WEAK_CUE_DEG = 45.0
-"""A constraint of a cue whose standard deviation exceeds this (degrees) carries no information: dropped."""
-BODY_SIGMA_DEG = 8.0
+MIN_AXIS_SPREAD = 0.35
+"""The cameras fix a tilt direction of up only where their x-axes spread along it: the root of the sum of
+squares of their components along it at least this (two cameras whose headings differ by 28 degrees). Below
+it the direction is left to the other cues: the fix would hang on the difference of two rolls (a stereo
+pair 1.2 m apart 4 m away, 17 degrees: a 1 degree roll difference tilts its pitch by 3.4)."""
+BODY_SIGMA_DEG = 10.0
 """Standard deviation of the head-over-feet direction from up over a take (degrees): a standing actor leans a
-few degrees, a seated one 15-25 (its head is over the hips, the feet are in front): the other cues outvote it."""
+few degrees, one balancing on a leg up to 18, a seated one 15-25 (the head is over the hips, the feet are in
+front); where cameras or the floor say more, they outvote it."""
 FOOT_LEVEL_BIAS_M = 0.02
 """Height difference (metres) two floor contacts of the feet may show on a flat floor: detector bias between
 views, shoes, ankles. Over a lever of 2 x the contacts' spread it bounds the tilt of the floor cue."""
@@ -29,7 +34,7 @@ IMAGE_DOWN_SIGMA_DEG = 20.0
 actor by 5-40 degrees; a ring's pitches cancel, a pair's do not. Used only where no other cue constrains."""
 OUTLIER_CHI2 = {1: 6.63, 2: 9.21}
 """99 % quantiles of chi-square with 1 and 2 degrees of freedom: a cue further than this from the rest is
-down-weighted (by (quantile / chi2)); more constraints use the Wilson-Hilferty approximation."""
+down-weighted (by (quantile / chi2)^2); more constraints use the Wilson-Hilferty approximation."""
 BOUND_SIGMAS = math.sqrt(-2.0 * math.log(0.05))
 """Radius (in standard deviations of the worst direction) holding 95 % of a 2-D Gaussian angle error."""
 
@@ -107,8 +112,10 @@ def camera_cue(cameras, u_ref: np.ndarray | None = None) -> tuple[Cue | None, li
     least-squares null vector of the stacked x-axes.
 
     The roll spread is estimated from the rig itself (the residual angles of the x-axes to the null
-    vector, n - 2 degrees of freedom, shrunk toward CAMERA_ROLL_PRIOR_DEG); constraints are kept only
-    in the directions the axes fix to better than WEAK_CUE_DEG (two nearly parallel cameras fix the
+    vector, n - 2 degrees of freedom, shrunk toward CAMERA_ROLL_PRIOR_DEG) and widened for the
+    uncertainty of that estimate (Student-like: the F distribution with 2 and nu degrees of freedom, so
+    a 4-camera rig's bound is 1.5 x wider than a known spread would give); constraints are kept only
+    in the directions the axes spread along (MIN_AXIS_SPREAD: two nearly parallel cameras fix the
     sideways tilt, not the pitch). ``u_ref`` (a rough up, e.g. the body's) picks x or y per camera
     (portrait cameras) and leaves out cameras rolled by more than MAX_CAMERA_ROLL_DEG.
 
@@ -130,16 +137,21 @@ def camera_cue(cameras, u_ref: np.ndarray | None = None) -> tuple[Cue | None, li
     roll = math.sqrt((CAMERA_ROLL_PRIOR_WEIGHT * CAMERA_ROLL_PRIOR_DEG ** 2 + float(np.sum(r ** 2)) * (dof > 0))
                      / (CAMERA_ROLL_PRIOR_WEIGHT + dof))
     roll = max(roll, MIN_CAMERA_ROLL_DEG)
+    # the spread is itself estimated (nu degrees of freedom): widen it so that the Gaussian 95 % radius
+    # BOUND_SIGMAS x sigma equals the F-distribution's sqrt(2 F(0.95; 2, nu)) x roll
+    nu = CAMERA_ROLL_PRIOR_WEIGHT + dof
+    roll_eff = roll * math.sqrt(2 * float(f_dist.ppf(0.95, 2, nu))) / BOUND_SIGMAS
     # the information of n rows of sigma = roll: sum a a^T / roll^2, kept in its principal directions
-    # perpendicular to u that are fixed better than WEAK_CUE_DEG
+    # perpendicular to u along which the axes spread by MIN_AXIS_SPREAD
     T = V[:, 1:]
-    sig = roll / np.sqrt(np.maximum(w[1:], 1e-12))
-    keep = sig <= WEAK_CUE_DEG
+    spread = np.sqrt(np.maximum(w[1:], 0.0))
+    sig = roll_eff / np.maximum(spread, 1e-6)
+    keep = spread >= MIN_AXIS_SPREAD
     if not keep.any():
         return None, notes + ["the cameras' image axes do not fix the up direction"]
-    cond = float(w[1] / w[2])
-    detail = (f"{n} cameras, roll spread {roll:.2f} deg (largest {np.max(np.abs(r)):.1f}), "
-              f"conditioning {cond:.2f}" + ("" if keep.all() else ": one direction only (axes nearly parallel)"))
+    detail = (f"{n} cameras, roll spread {roll:.2f} deg (largest residual {np.max(np.abs(r)):.1f}), axis "
+              f"spread {spread[0]:.2f} / {spread[1]:.2f}" + ("" if keep.all() else
+                                                             ": one direction only (axes nearly parallel)"))
     return Cue("cameras", T.T[keep], sig[keep], u if keep.all() else None, detail), notes
 
 
@@ -232,7 +244,7 @@ def combine(cues: list, sign_ref: np.ndarray, iterations: int = 8) -> Combined:
         u = _solve(cues, w, sign_ref)
         x2 = np.array([c.chi2(u) for c in cues])
         q = np.array([_chi2_99(len(c.rows)) for c in cues])
-        w_new = np.where(x2 <= q, 1.0, q / np.maximum(x2, 1e-300))
+        w_new = (q / np.maximum(x2, q)) ** 2                              # 1 while x2 <= q
         if np.allclose(w_new, w, rtol=1e-3, atol=1e-4):
             break
         w = w_new

@@ -38,6 +38,7 @@ class Case:
     up: np.ndarray                # (3,) true up in the capture world
     floor_point: np.ndarray       # (3,) a point of the true floor under the actor, capture world
     note: str = ""
+    tracks: object = None         # the Tracks2D the points were triangulated from
 
 
 def seated_take(rng: np.random.Generator, seconds: float = 8.0, fps: float = 30.0) -> np.ndarray:
@@ -129,13 +130,26 @@ def home_rig(seed: int = 0, roll_deg: float = 3.0) -> list:
     return cams
 
 
+def parallel_pair(seed: int = 0, baseline: float = 0.3, distance: float = 4.0) -> list:
+    """Two cameras side by side looking the same way (a stereo head): their x-axes are parallel, so they
+    fix the sideways tilt of up and nothing of its pitch. 1.3 m high, pitched 6 degrees down, rolls +-1 deg."""
+    rng = np.random.default_rng(seed)
+    cams = []
+    for i, s in enumerate((-0.5, 0.5)):
+        c = np.array([s * baseline, -distance, 1.3])
+        R, t = look_at(c, c + [0.0, distance, -distance * math.tan(math.radians(6))], float(rng.uniform(-1, 1)))
+        K = np.array([[1400.0, 0, 960], [0, 1400.0, 540], [0, 0, 1]])
+        cams.append(Camera(f"cam_{i + 1}", (1920, 1080), K, np.zeros(5), R, t))
+    return cams
+
+
 def observe(cams_model: list, P_model: np.ndarray, Q: np.ndarray, T: np.ndarray, seed: int, fps: float = 30.0,
-            noise_px: float = 1.0, bias=None) -> tuple[list, np.ndarray]:
+            noise_px: float = 1.0, bias=None) -> tuple[list, object, np.ndarray]:
     """Project a model-frame take through model-frame cameras, move both into the capture world, triangulate.
 
     ``bias`` = (effector index, camera a, camera b, pixels): that effector is shifted by +px/2 in camera a
     and -px/2 in camera b along a fixed image direction in every frame (two views that disagree, as
-    MediaPipe's ankles do). Returns (cameras in the capture world, triangulated points (F, 5, 3)).
+    MediaPipe's ankles do). Returns (cameras in the capture world, the Tracks2D, triangulated points (F, 5, 3)).
     """
     tr3 = Tracks3D(np.arange(len(P_model)), P_model, fps=fps)
     tracks, _ = project_capture(cams_model, tr3, noise_px=noise_px, outlier_rate=0.01, dropout_rate=0.02,
@@ -146,13 +160,13 @@ def observe(cams_model: list, P_model: np.ndarray, Q: np.ndarray, T: np.ndarray,
         tracks.points[ca, :, e] += d
         tracks.points[cb, :, e] -= d
     cams = to_world(cams_model, Q, T)
-    return cams, triangulate(cams, tracks).points
+    return cams, tracks, triangulate(cams, tracks).points
 
 
 def _case(name, cams_model, P_model, Q, T, seed, note, **kw) -> Case:
-    cams, X = observe(cams_model, P_model, Q, T, seed, **kw)
+    cams, tracks, X = observe(cams_model, P_model, Q, T, seed, **kw)
     head = np.nanmedian(P_model[:, 0], axis=0)
-    return Case(name, cams, X, Q @ [0, 0, 1.0], Q @ [head[0], head[1], 0.0] + T, note)
+    return Case(name, cams, X, Q @ [0, 0, 1.0], Q @ [head[0], head[1], 0.0] + T, note, tracks)
 
 
 def build(name: str, seed: int = 0) -> Case:
@@ -178,6 +192,9 @@ def build(name: str, seed: int = 0) -> Case:
         Q, T = random_world(300 + seed)
         return _case(name, stereo_rig(2, distance=4.0, baseline=1.2, center=(0, 0, 0.9), seed=seed),
                      standing_take(seed), Q, T, seed, "2 cameras 1.2 m apart, 4 m away, rolls +-1 deg")
+    if name == "standing parallel pair":
+        Q, T = random_world(500 + seed)
+        return _case(name, parallel_pair(seed), standing_take(seed), Q, T, seed, "2 cameras 0.3 m apart, same axis")
     if name == "walk stereo":
         Q, T = random_world(400 + seed)
         return _case(name, stereo_rig(2, distance=4.5, baseline=1.2, center=(0, 0, 0.9), seed=seed),
@@ -186,7 +203,7 @@ def build(name: str, seed: int = 0) -> Case:
 
 
 CASES = ("panoptic seated 31", "panoptic seated 5", "panoptic seated 31 tilted", "seated 4 cameras",
-         "standing 4 cameras", "standing stereo", "walk stereo")
+         "standing 4 cameras", "standing stereo", "standing parallel pair", "walk stereo")
 """Every case :func:`build` knows."""
 
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from core.body import default_body, standing_foot_height
 from core.align import (Alignment, align, align_cameras, apply_alignment, estimate_alignment, is_upright,
                         rotation_to_z)
 from core.cameras import Camera
@@ -226,3 +227,144 @@ def test_validation(rng):
     Q[:, 3:] = np.nan
     with pytest.raises(CaptureError, match="cannot find the floor"):
         estimate_alignment(Q, up=(0, 0, 1))
+
+
+# ---------------------------------------------------------------------------------------------
+# real-recording-like captures (tests/align_cases.py): a CMU Panoptic dome, a seated 4-camera take
+# ---------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def cases():
+    from align_cases import build
+
+    cache = {}
+
+    def get(name, seed=0):
+        if (name, seed) not in cache:
+            cache[name, seed] = build(name, seed)
+        return cache[name, seed]
+
+    return get
+
+
+FOOT_RATIO = standing_foot_height(default_body(1.75)) / default_body(1.75).head_height   # as the pipeline has it
+
+
+def cue(a, name):
+    return next(c for c in a.up_cues if c["cue"] == name)
+
+
+@pytest.mark.parametrize("name", ["panoptic seated 31", "panoptic seated 5", "panoptic seated 31 tilted"])
+def test_panoptic_dome_with_a_seated_person(cases, name):
+    """Panoptic's world is Y-down: auto mode used to estimate up from the seated body (20 degrees off, the
+    head is over the hips and the feet are in front). The cameras now fix up and the calibration's -Y wins."""
+    from align_cases import floor_error_m, up_error_deg
+
+    c = cases(name)
+    body_only = estimate_alignment(c.points, foot_height_ratio=FOOT_RATIO)
+    assert up_error_deg(body_only, c) > 15.0                    # the failure, reproduced without the cameras
+    assert up_error_deg(body_only, c) <= body_only.up_bound_deg  # ... and now reported as that uncertain
+    a = align(c.points, foot_height_ratio=FOOT_RATIO, cameras=c.cameras)
+    assert up_error_deg(a, c) < 3.0 and abs(floor_error_m(a, c)) < 0.02
+    assert a.up_source == "calibration world (-Y)" and a.mode == "estimate" and a.floor_source == "feet + head ratio"
+    assert a.up_angle_deg < max(2.0, a.up_bound_deg) and "-Y" in a.notes[0]
+    assert cue(a, "cameras")["weight"] == 1.0 and cue(a, "body")["angle_deg"] > 15.0
+    e = align(c.points, "estimate", foot_height_ratio=FOOT_RATIO, cameras=c.cameras)
+    assert "cameras" in e.up_source and "calibration" not in e.up_source
+    assert up_error_deg(e, c) < min(3.0, e.up_bound_deg)
+    assert json.loads(json.dumps(a.to_dict()))["up_cues"][0]["cue"] == "cameras"
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_seated_four_camera_take_in_a_rotated_world(cases, seed):
+    """Four cameras 1.5-2 m high rolled by up to 3 degrees, 4 px noise, the RightFoot 45 px apart in two
+    views, the world an arbitrary rotation (keeping it would be wrong): up within 3 degrees and within
+    the reported bound, the floor within 2 cm."""
+    from align_cases import floor_error_m, up_error_deg
+
+    c = cases("seated 4 cameras", seed)
+    assert not is_upright(c.points)
+    a = align(c.points, foot_height_ratio=FOOT_RATIO, cameras=c.cameras)
+    err = up_error_deg(a, c)
+    assert a.mode == "estimate" and a.up_source.startswith("cameras")
+    assert err < 3.0 and err <= a.up_bound_deg < 10.0
+    assert abs(floor_error_m(a, c)) < 0.02
+    body = cue(a, "body")
+    assert body["angle_deg"] > 15.0 and max(body["share"]) < 0.1        # the seated body barely counts
+    assert "no standing frames" in " ".join(a.notes)
+
+
+@pytest.mark.parametrize("name", ["standing 4 cameras", "standing stereo", "standing parallel pair", "walk stereo"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_standing_and_walking_takes_in_rotated_worlds(cases, name, seed):
+    from align_cases import floor_error_m, up_error_deg
+
+    c = cases(name, seed)
+    a = align(c.points, foot_height_ratio=FOOT_RATIO, cameras=c.cameras)
+    err = up_error_deg(a, c)
+    assert err < 3.0 and err <= a.up_bound_deg and abs(floor_error_m(a, c)) < 0.01
+    cams = cue(a, "cameras")
+    if "stereo" in name or "pair" in name:
+        # two cameras looking (nearly) the same way fix the sideways tilt only: the pitch comes from the
+        # body when standing, from the floor plane when walking
+        assert len(cams["sigma_deg"]) == 1 and cams["up"] is None
+        assert ("body" if "standing" in name else "floor plane") in a.up_source
+    else:
+        assert len(cams["sigma_deg"]) == 2
+
+
+def test_keep_and_given_report_their_disagreement_with_the_estimate(cases):
+    from align_cases import up_error_deg
+
+    c = cases("panoptic seated 5")
+    k = align(c.points, "keep", cameras=c.cameras, facing="keep")
+    np.testing.assert_allclose(k.world_from_capture, np.eye(4), atol=1e-15)        # keep is still the identity
+    assert k.up_source == "kept" and abs(k.up_angle_deg - 90.0) < 3.0
+    assert any("kept up is" in n and "check the calibration" in n for n in k.notes)
+    g = align(c.points, up=c.up, cameras=c.cameras, foot_height_ratio=FOOT_RATIO)
+    assert g.up_source == "given" and up_error_deg(g, c) < 1e-9 and g.up_angle_deg < 3.0
+    assert not any("check the calibration" in n for n in g.notes)
+    # without cameras nothing beats the seated body: the bound says so
+    b = align(c.points, "estimate", foot_height_ratio=FOOT_RATIO)
+    assert b.up_source.startswith("floor line + body") or b.up_source == "body"
+    assert b.up_bound_deg > 15.0
+
+
+def test_real_four_camera_capture_keeps_its_z_up_world():
+    """Pose2Sim's balancing take (a Qualisys calibration, Z-up on the floor, the actor leaning 18 degrees
+    on one leg; two of its cameras are rolled by 12 and 24 degrees): auto keeps the world with and
+    without the cameras; with them the estimate lies within its bound of +Z."""
+    from support import shared_data
+    from test_triangulate import _load_pose2sim
+
+    from core.data import Tracks2D
+    from core.triangulate import triangulate
+
+    cams, uv, conf = _load_pose2sim(shared_data("multiview", "pose2sim_balancing"))
+    idx = [18, 9, 10, 15, 16]
+    tracks = Tracks2D(tuple(c.name for c in cams), np.arange(uv.shape[1]), uv[:, :, idx], conf[:, :, idx], fps=60.0)
+    P = triangulate(cams, tracks).points
+    for cm in (None, cams):
+        a = align(P, cameras=cm)
+        assert a.mode == "keep" and a.up_source == "kept"
+        assert a.up_angle_deg <= a.up_bound_deg
+    assert a.up_angle_deg < 5.0 and "cameras" in [c["cue"] for c in a.up_cues]
+    assert sum("not used for up" in n for n in a.notes) == 2
+
+
+def test_the_pipeline_aligns_with_the_cameras(cases):
+    """solve() passes its calibration to align(): a Panoptic-like capture gets the dome's -Y as up, and
+    MOTION's info reports the cues."""
+    from align_cases import up_error_deg
+
+    from core.pipeline import Capture, solve
+
+    c = cases("panoptic seated 5")
+    m = solve(Capture(cameras=c.cameras, tracks2d=c.tracks, fps=30.0), default_body(1.75))
+    info = m.info["alignment"]
+    assert info["up_source"] == "calibration world (-Y)"
+    a = Alignment(**{k: (np.asarray(v) if k in ("world_from_capture", "up_capture", "up_estimate") else
+                         tuple(v) if isinstance(v, list) else v) for k, v in info.items()})
+    assert up_error_deg(a, c) < 1e-9 and a.up_bound_deg < 10.0
+    assert [q["cue"] for q in info["up_cues"]][:2] == ["cameras", "body"]
+    np.testing.assert_allclose(m.targets[:, 3:, 2].mean(), standing_foot_height(default_body(1.75)), atol=0.03)
