@@ -169,8 +169,8 @@ def _case(name, cams_model, P_model, Q, T, seed, note, **kw) -> Case:
     return Case(name, cams, X, Q @ [0, 0, 1.0], Q @ [head[0], head[1], 0.0] + T, note, tracks)
 
 
-def build(name: str, seed: int = 0) -> Case:
-    """The case called ``name`` (see CASES), drawn from ``seed``."""
+def build(name: str, seed: int = 0, roll_deg: float = 3.0) -> Case:
+    """The case called ``name`` (see CASES), drawn from ``seed``; ``roll_deg``: the home rig's roll range."""
     rng = np.random.default_rng(seed)
     if name.startswith("panoptic seated"):
         n = 31 if "31" in name else 5
@@ -182,12 +182,13 @@ def build(name: str, seed: int = 0) -> Case:
         return _case(name, cams, P, Q, T, seed, f"{n} HD cameras, Y-down world", noise_px=1.5)
     if name == "seated 4 cameras":
         Q, T = random_world(100 + seed)
-        return _case(name, home_rig(seed), seated_take(rng), Q, T, seed,
-                     "rolls +-3 deg, 4 px noise, RightFoot 45 px apart in cam1/cam2", noise_px=4.0, bias=(4, 0, 1, 45.0))
+        return _case(name, home_rig(seed, roll_deg), seated_take(rng), Q, T, seed,
+                     f"rolls +-{roll_deg:g} deg, 4 px noise, RightFoot 45 px apart in cam1/cam2", noise_px=4.0,
+                     bias=(4, 0, 1, 45.0))
     if name == "standing 4 cameras":
         Q, T = random_world(200 + seed)
-        return _case(name, home_rig(seed), standing_take(seed), Q, T, seed, "rolls +-3 deg, 2 px noise",
-                     noise_px=2.0)
+        return _case(name, home_rig(seed, roll_deg), standing_take(seed), Q, T, seed,
+                     f"rolls +-{roll_deg:g} deg, 2 px noise", noise_px=2.0)
     if name == "standing stereo":
         Q, T = random_world(300 + seed)
         return _case(name, stereo_rig(2, distance=4.0, baseline=1.2, center=(0, 0, 0.9), seed=seed),
