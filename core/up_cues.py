@@ -100,7 +100,7 @@ def _horizontal_axes(cameras, u_ref: np.ndarray | None) -> tuple[np.ndarray, lis
         tilt = math.degrees(math.asin(min(1.0, abs(a @ u_ref))))
         if tilt > MAX_CAMERA_ROLL_DEG:
             notes.append(f"camera '{c.name}': no image axis within {MAX_CAMERA_ROLL_DEG:g} degrees of horizontal "
-                         f"({tilt:.0f}): not used for up")
+                         f"({tilt:.1f}): not used for up")
             continue
         rows.append(a)
         used.append(c)

@@ -55,15 +55,18 @@ def seated_take(rng: np.random.Generator, seconds: float = 8.0, fps: float = 30.
     P[:, 0] = np.stack([0.015 * np.sin(0.7 * t + ph[0]), -0.05 + 0.02 * np.sin(0.4 * t + ph[1]),
                         1.20 + 0.01 * np.sin(1.1 * t + ph[2])], 1)
     for k, side in ((1, +1), (2, -1)):
-        g = np.stack([0.05 * np.sin(2 * np.pi * 0.3 * t + ph[3 * k]), 0.06 * np.sin(2 * np.pi * 0.2 * t + ph[3 * k + 1]),
-                      0.04 * np.sin(2 * np.pi * 0.7 * t + ph[3 * k + 2])], 1)
-        P[:, k] = [0.18 * side, -0.30, 0.62] + g
-    reach = np.clip(np.sin(np.pi * (t - 0.4 * seconds) / 1.5), 0, None) * ((t > 0.4 * seconds) & (t < 0.4 * seconds + 1.5))
-    P[:, 2] += reach[:, None] * [0.0, -0.25, 0.12]
+        g = [a * np.sin(2 * np.pi * f * t + ph[3 * k + i]) for i, (a, f) in enumerate(((0.05, 0.3), (0.06, 0.2),
+                                                                                      (0.04, 0.7)))]
+        P[:, k] = [0.18 * side, -0.30, 0.62] + np.stack(g, 1)
+
+    def once(start, dur):
+        """A half-sine bump from ``start`` seconds lasting ``dur``, else 0."""
+        return np.where((t > start) & (t < start + dur), np.sin(np.pi * (t - start) / dur), 0.0)
+
+    P[:, 2] += once(0.4 * seconds, 1.5)[:, None] * [0.0, -0.25, 0.12]
     P[:, 3] = [0.13, -0.45, 0.08]
     P[:, 4] = [-0.13, -0.45, 0.08]
-    slide = np.clip(np.sin(np.pi * (t - 0.7 * seconds) / 1.0), 0, None) * ((t > 0.7 * seconds) & (t < 0.7 * seconds + 1.0))
-    P[:, 3, 1] += 0.08 * slide
+    P[:, 3, 1] += 0.08 * once(0.7 * seconds, 1.0)
     return P
 
 
@@ -123,7 +126,8 @@ def home_rig(seed: int = 0, roll_deg: float = 3.0) -> list:
         a = math.radians(az + rng.uniform(-10, 10) - 90.0)                 # the actor faces -Y
         d, h = rng.uniform(2.3, 3.2), rng.uniform(1.5, 2.0)
         c = np.array([d * math.cos(a), d * math.sin(a), h])
-        R, t = look_at(c, np.array([0, -0.2, 0.8]) + rng.uniform(-0.15, 0.15, 3), float(rng.uniform(-roll_deg, roll_deg)))
+        aim = np.array([0, -0.2, 0.8]) + rng.uniform(-0.15, 0.15, 3)
+        R, t = look_at(c, aim, float(rng.uniform(-roll_deg, roll_deg)))
         f = 960 / math.tan(math.radians(rng.uniform(65, 75)) / 2)
         K = np.array([[f, 0, 960.0], [0, f, 540.0], [0, 0, 1.0]])
         cams.append(Camera(f"cam{i + 1}", (1920, 1080), K, np.zeros(5), R, t))
