@@ -133,7 +133,8 @@ def _triangulate(st: SolveState, progress) -> None:
 def _align(st: SolveState, progress) -> None:
     """2. World alignment: the capture's world -> the model frame (Z up, floor z = 0, facing -Y)."""
     foot_ratio = standing_foot_height(st.body) / st.body.head_height
-    st.alignment = align(st.raw, mode=st.options.align, up=st.options.up, foot_height_ratio=foot_ratio)
+    st.alignment = align(st.raw, mode=st.options.align, up=st.options.up, foot_height_ratio=foot_ratio,
+                         cameras=st.cameras)
     st.points = apply_alignment(st.alignment, st.raw)
     if st.cameras is not None:
         st.cameras = align_cameras(st.alignment, st.cameras)
