@@ -128,6 +128,32 @@ def test_the_command_line_has_one_flag_per_option_with_unit_default_and_range():
         SolveOptions().to_mapping()
 
 
+def test_the_options_given_go_back_to_an_argument_list_that_parses_to_the_same(tmp_path):
+    """option_argv (how the batch hands its options to a take's process) is the inverse of the parser: every kind,
+    exact floats, the limits file made absolute; options not given stay out; --no-scale and --scale-mode agree."""
+    import argparse
+    import json
+
+    from core.cli.options import add_option_arguments, option_argv, option_values
+
+    p = argparse.ArgumentParser()
+    add_option_arguments(p)
+    lim = tmp_path / "lim.json"
+    lim.write_text(json.dumps(JointLimits.paper().to_dict()))
+    given = ["--fps", "29.97", "--error-bound", "0.1234567891", "--ik-every-frame", "--align", "keep", "--up",
+             "0", "1e-3", "1", "--limits", str(lim), "--no-scale"]
+    args = p.parse_args(given)
+    argv = option_argv(args)
+    assert argv[argv.index("--limits") + 1] == str(lim.resolve())
+    back = p.parse_args(argv)
+    assert option_values(back) == option_values(args)
+    assert option_values(args)["error_bound"] == 0.1234567891 and option_values(args)["scale_mode"] == "none"
+    assert option_argv(p.parse_args([])) == [] and option_values(p.parse_args([])) == {}
+    with pytest.raises(InputError, match="--no-scale contradicts option scale_mode head_height") as e:
+        option_values(p.parse_args(["--no-scale", "--scale-mode", "head_height"]))
+    assert message(e.value) == "--no-scale contradicts --scale-mode head_height"
+
+
 def test_a_bad_option_on_the_command_line_names_its_flag(tmp_path, capsys):
     rc = main(["solve", "--tracks3d", "x.trc", "--out", str(tmp_path / "m.json"), "--error-bound", "0"])
     err = capsys.readouterr().err

@@ -27,7 +27,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                           "'Head=nose,LeftHand=left_wrist' (default: common DLC / COCO names, docs/formats.md)")
     opt = p.add_argument_group("solve options (core.solver.options.SolveOptions)")
     add_option_arguments(opt)
-    opt.add_argument("--no-scale", action="store_true", help="the same as --scale-mode none")
     who = p.add_mutually_exclusive_group()
     who.add_argument("--body", metavar="BODY.json", help="the character's body (docs/formats.md)")
     who.add_argument("--height", type=float, default=DEFAULT_HEIGHT_M,
@@ -55,12 +54,7 @@ def solve_options(args):
     from ..solver.options import SolveOptions
     from .options import option_values
 
-    values = option_values(args)
-    if args.no_scale:
-        if values.get("scale_mode", "none") != "none":
-            raise InputError("--no-scale contradicts --scale-mode head_height")
-        values["scale_mode"] = "none"
-    return SolveOptions.from_mapping(values)
+    return SolveOptions.from_mapping(option_values(args))
 
 
 def run_solve(args) -> int:
