@@ -12,15 +12,17 @@ Every module of addon/ has a place (feature, layer):
 A module may import a module of a lower or the same feature, at a lower or the same layer (so ``retarget.props``
 may use ``capture_setup.props``, never the reverse; ``ops`` may use ``props`` and the work, never ``panels``).
 Function-level (lazy) imports count as much as module-level ones; ``addon/__init__.py``'s ``_MODULES`` tuple
-(importlib) counts as its imports. The bpy-free modules (BPY_FREE) import no Blender module at all.
+(importlib) counts as its imports. The bpy-free modules (BPY_FREE) import no Blender module at all. The scan is
+tests/import_graph.py's (the one tests/test_import_graph.py uses for core/).
 """
 
 from __future__ import annotations
 
-import ast
 from pathlib import Path
 
 import pytest
+
+from import_graph import cycles, imports, internal_edges, modules
 
 ROOT = Path(__file__).resolve().parents[1]
 ADDON = ROOT / "addon"
@@ -50,100 +52,6 @@ def place(module: str) -> tuple[int, int]:
     if parts[1] == "common":
         return feature, LAYERS.index("work")
     return feature, LAYERS.index(parts[-1]) if parts[-1] in LAYERS[1:-1] else LAYERS.index("work")
-
-
-def modules(root: Path) -> dict:
-    """{dotted module name: path} of the package at ``root`` (named ``root.name``)."""
-    out = {}
-    for p in sorted(root.rglob("*.py")):
-        rel = p.relative_to(root.parent).with_suffix("")
-        parts = list(rel.parts)
-        if parts[-1] == "__init__":
-            parts = parts[:-1]
-        out[".".join(parts)] = p
-    return out
-
-
-def _package(module: str, path: Path) -> str:
-    return module if path.name == "__init__.py" else module.rpartition(".")[0]
-
-
-def _resolve(module: str, path: Path, node: ast.ImportFrom, known: dict) -> list:
-    """Modules an ``from ... import ...`` names (relative imports resolved, the extension root = "")."""
-    if node.level == 0:
-        return [node.module or ""]
-    parts = _package(module, path).split(".")
-    drop = node.level - 1
-    base = parts[:len(parts) - drop] if drop < len(parts) else []  # [] = the extension root (core/ is there)
-    target = ".".join(base + ([node.module] if node.module else []))
-    out = []
-    for alias in node.names:
-        sub = f"{target}.{alias.name}" if target else alias.name
-        out.append(sub if sub in known else target)
-    return out
-
-
-def imports(known: dict) -> dict:
-    """{module: {(imported module, line, lazy)}} of every import statement, wherever it is."""
-    graph = {}
-    for module, path in known.items():
-        tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
-        found = set()
-        toplevel = {id(n) for n in tree.body}
-        for node in ast.walk(tree):
-            if isinstance(node, ast.Import):
-                found |= {(a.name, node.lineno, id(node) not in toplevel) for a in node.names}
-            elif isinstance(node, ast.ImportFrom):
-                found |= {(m, node.lineno, id(node) not in toplevel) for m in _resolve(module, path, node, known)}
-            elif isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "_MODULES"
-                                                      for t in node.targets):
-                names = ast.literal_eval(node.value)
-                found |= {(f"{_package(module, path)}.{n}", node.lineno, True) for n in names}
-        graph[module] = found
-    return graph
-
-
-def internal_edges(graph: dict, known: dict) -> dict:
-    """{module: {imported addon module: first line}} (imports of core/, the stdlib and bpy left out)."""
-    out = {}
-    for m, found in graph.items():
-        edges = {}
-        for target, line, _ in sorted(found, key=lambda x: x[1]):
-            if target in known and target != m:
-                edges.setdefault(target, line)
-        out[m] = edges
-    return out
-
-
-def cycles(edges: dict) -> list:
-    """Every import cycle, each as the list of modules around it (Tarjan's strongly connected components)."""
-    index, low, stack, on, out = {}, {}, [], set(), []
-
-    def visit(v):
-        index[v] = low[v] = len(index)
-        stack.append(v)
-        on.add(v)
-        for w in edges.get(v, {}):
-            if w not in index:
-                visit(w)
-                low[v] = min(low[v], low[w])
-            elif w in on:
-                low[v] = min(low[v], index[w])
-        if low[v] == index[v]:
-            comp = []
-            while True:
-                w = stack.pop()
-                on.discard(w)
-                comp.append(w)
-                if w == v:
-                    break
-            if len(comp) > 1:
-                out.append(sorted(comp))
-
-    for v in sorted(edges):
-        if v not in index:
-            visit(v)
-    return out
 
 
 def upward(edges: dict) -> list:
