@@ -373,4 +373,4 @@ if __name__ == "__main__":
     rc = main()
     sys.stdout.flush()
     sys.stderr.flush()
-    os._exit(rc)  # bpy can hang or crash at exit after rigify_generate (BLENDER_NOTES.md)
+    os._exit(rc)  # bpy can hang or crash at exit after rigify_generate (docs/blender_notes.md)

@@ -21,14 +21,30 @@ def test_test_file_names_are_unique():
     assert not {k: v for k, v in names.items() if len(v) > 1}
 
 
+KEEP_UNTIL_THE_VENVS_ARE_REBUILT = ("requirements.txt",)
+"""Tracked files allowed to keep the old citation for now: tools/env.sh rebuilds both shared virtualenvs when the
+bytes of requirements.txt change (its hash is the venvs' stamp), so its comment changes with the next pin change."""
+
+
+def _tracked_files() -> list:
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, timeout=60, check=True).stdout
+    except (OSError, subprocess.SubprocessError):
+        import pytest
+
+        pytest.skip("not a git checkout: the tracked files are unknown")
+    return [ROOT / n for n in out.decode("utf-8").split("\0") if n]
+
+
 def test_nothing_cites_notes_a_clone_does_not_have():
     """The Blender facts the code relies on are in docs/blender_notes.md; the team's notes outside the repository
-    are not in a clone. (addon/ and tests/blender/ are the add-on branch's to mend: issue 8.)"""
-    needle = "BLENDER_" + "NOTES.md"
-    files = [ROOT / "README.md", *(ROOT / "core").rglob("*.py"), *(ROOT / "docs").rglob("*.md"),
-             *(ROOT / "tools").rglob("*"), *(ROOT / "benchmarks").rglob("*.*"),
-             *(p for p in (ROOT / "tests").rglob("*.py") if "blender" not in p.relative_to(ROOT / "tests").parts)]
-    bad = [str(p.relative_to(ROOT)) for p in files if p.is_file() and needle in p.read_text(errors="replace")]
+    are not in a clone. Every tracked file (code, docs, tools, rigs, data) is read."""
+    needle = ("BLENDER_" + "NOTES.md").encode()
+    files = [p for p in _tracked_files() if p.relative_to(ROOT).as_posix() not in KEEP_UNTIL_THE_VENVS_ARE_REBUILT]
+    assert len(files) > 100 and ROOT / "addon" / "cli.py" in files
+    bad = [str(p.relative_to(ROOT)) for p in files if p.is_file() and needle in p.read_bytes()]
     assert not bad, bad
 
 
