@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 from core.capture.boards import Board, render_view
 from core.capture.calibrate import calibrate, list_images, write_calibration
 from core.cameras import Camera
+from core.cli.common import message
 from core.errors import CalibrationError, InputError
 from core.formats import read_calibration
 from core.sample import look_at
@@ -91,8 +92,12 @@ def test_chessboard_size_mismatch_is_said_plainly():
     d = shared_data("stereo", "opencv_chessboard")
     with pytest.raises(CalibrationError, match=r"no chessboard of 10x7 .* 13 images of camera 'left'.*9x6 inner corners"):
         calibrate({"left": str(d / "left*.jpg")}, Board("chessboard", 10, 7, 0.025))
-    with pytest.raises(CalibrationError, match=r"more inner corners than --cols 8 --rows 6.*9x6"):
+    with pytest.raises(CalibrationError, match=r"more inner corners than option cols 8 option rows 6.*9x6") as e:
         calibrate({"left": str(d / "left*.jpg")}, Board("chessboard", 8, 6, 0.025))
+    # the message names the options, each front end words them: the command line as its flags
+    assert e.value.options == ("cols", "rows") and e.value.option == "cols"
+    assert "more inner corners than --cols 8 --rows 6" in message(e.value)
+    assert "give the full count (--cols 9 --rows 6)" in message(e.value)
 
 
 def test_images_pair_by_number(tmp_path):
@@ -182,8 +187,9 @@ def test_charuco_wrong_dictionary_and_size_are_said_plainly(tmp_path):
     cams = _rig(2)[:1]
     src, _ = _scene(tmp_path, cams, 3, set(), seed=7)
     wrong_dict = Board("charuco", 7, 5, 0.05, 0.037, "DICT_4X4_50")
-    with pytest.raises(CalibrationError, match=r"no marker of DICT_4X4_50 .* DICT_5X5.*--dictionary"):
+    with pytest.raises(CalibrationError, match=r"no marker of DICT_4X4_50 .* DICT_5X5.*option dictionary") as e:
         calibrate(src, wrong_dict)
+    assert e.value.option == "dictionary" and "use --dictionary DICT_5X5" in message(e.value)
     small = Board("charuco", 5, 4, 0.05, 0.037, "DICT_5X5_100")   # 10 markers; the real board has 17
     with pytest.raises(CalibrationError, match=r"ids .* out of this board's range 0\.\.9: wrong dictionary or board"):
         calibrate(src, small)
@@ -192,8 +198,9 @@ def test_charuco_wrong_dictionary_and_size_are_said_plainly(tmp_path):
 def test_board_and_option_validation(tmp_path):
     with pytest.raises(InputError, match="inner corners"):
         Board("chessboard", 1, 6, 0.025)
-    with pytest.raises(InputError, match="smaller than the square"):
+    with pytest.raises(InputError, match="smaller than the square") as e:
         Board("charuco", 7, 5, 0.04, 0.05)
+    assert message(e.value).startswith("ChArUco --marker-mm must be positive")
     with pytest.raises(InputError, match="unknown ArUco dictionary 'DICT_9X9'"):
         Board("charuco", 7, 5, 0.04, 0.03, "DICT_9X9")
     with pytest.raises(InputError, match="needs 17 markers but DICT_4X4_50 holds only 50|holds only"):

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, option_ref
 
 KINDS = ("chessboard", "charuco")
 
@@ -96,21 +96,21 @@ class Board:
         what = "inner corners" if self.kind == "chessboard" else "squares"
         for n, v in (("cols", self.cols), ("rows", self.rows)):
             if isinstance(v, bool) or int(v) != v or v < lo:
-                raise InputError(f"board {n} ({what}) must be a whole number >= {lo}, got {v!r}")
+                raise InputError(f"board {option_ref(n)} ({what}) must be a whole number >= {lo}, got {v!r}")
         object.__setattr__(self, "cols", int(self.cols))
         object.__setattr__(self, "rows", int(self.rows))
         if not (np.isfinite(self.square) and self.square > 0):
             raise InputError(f"square size must be a positive length, got {self.square!r}")
         if self.kind == "charuco":
             if not (np.isfinite(self.marker) and 0 < self.marker < self.square):
-                raise InputError(f"ChArUco marker size must be positive and smaller than the square "
+                raise InputError(f"ChArUco {option_ref('marker_mm')} must be positive and smaller than the square "
                                  f"({self.square * 1000:g} mm), got {self.marker * 1000:g} mm")
             get_dictionary(self.dictionary)
             n_markers = (self.cols * self.rows) // 2
             if n_markers > self._dictionary_size():
                 raise InputError(f"a {self.cols}x{self.rows} ChArUco board needs {n_markers} markers but "
                                  f"{self.dictionary} holds only {self._dictionary_size()}: choose a larger "
-                                 "dictionary")
+                                 f"{option_ref('dictionary')}")
 
     # ------------------------------------------------------------------------------------ geometry
     @property
@@ -356,9 +356,13 @@ def diagnose(board: Board, images: list, camera: str, n_images: int) -> str:
     return head + _diagnose_charuco(board, images)
 
 
+_COLS_ROWS = f"{option_ref('cols')}/{option_ref('rows')}"
+"""The board size options in a message (each front end words them: ``--cols/--rows``, ``Columns/Rows``)."""
+
+
 def _diagnose_chessboard(board: Board, images: list) -> str:
     c, r = board.cols, board.rows
-    tries = [((c - 1, r - 1), "--cols/--rows count the INNER corners (squares - 1 along each side)"),
+    tries = [((c - 1, r - 1), f"{_COLS_ROWS} count the INNER corners (squares - 1 along each side)"),
              ((c + 1, r + 1), "the board has one more inner corner along each side"),
              ((c - 1, r), "one fewer inner corner along the rows"), ((c, r - 1), "one fewer inner corner down the columns"),
              ((c + 1, r), "one more inner corner along the rows"), ((c, r + 1), "one more inner corner down the columns")]
@@ -367,9 +371,10 @@ def _diagnose_chessboard(board: Board, images: list) -> str:
             continue
         for img in images:
             if _find_chessboard(_gray(img), (cc, rr), fast=True) is not None:
-                return f"; a chessboard of {cc}x{rr} inner corners is there: use --cols {cc} --rows {rr} ({why})"
+                return (f"; a chessboard of {cc}x{rr} inner corners is there: use {option_ref('cols')} {cc} "
+                        f"{option_ref('rows')} {rr} ({why})")
     return ("; nothing board-like was found either: check that the whole board is in view, sharp and evenly "
-            "lit, and that --cols/--rows count inner corners")
+            f"lit, and that {_COLS_ROWS} count inner corners")
 
 
 def check_chessboard_size(board: Board, gray: np.ndarray, camera: str, image: str) -> None:
@@ -380,8 +385,9 @@ def check_chessboard_size(board: Board, gray: np.ndarray, camera: str, image: st
     for cc, rr in ((board.cols + 1, board.rows), (board.cols, board.rows + 1)):
         if _find_chessboard(_gray(gray), (cc, rr), fast=True) is not None:
             raise CalibrationError(
-                f"the chessboard has more inner corners than --cols {board.cols} --rows {board.rows}: a "
-                f"{cc}x{rr} board is in view ({image}); give the full count (--cols {cc} --rows {rr}), "
+                f"the chessboard has more inner corners than {option_ref('cols')} {board.cols} "
+                f"{option_ref('rows')} {board.rows}: a {cc}x{rr} board is in view ({image}); give the full count "
+                f"({option_ref('cols')} {cc} {option_ref('rows')} {rr}), "
                 "otherwise a different part of the board is picked in each image", where=f"camera '{camera}'")
 
 
@@ -409,22 +415,22 @@ def _diagnose_charuco(board: Board, images: list) -> str:
             n, name = max(others)
             fam = name.rsplit("_", 1)[0] if name.split("_")[-1].isdigit() else name
             return (f"; no marker of {board.dictionary} was seen, but {n} markers of the {fam} family were: "
-                    f"use --dictionary {name} (or the size of that family your board was made with)")
+                    f"use {option_ref('dictionary')} {name} (or the size of that family your board was made with)")
         return ("; no ArUco marker was seen at all: check the dictionary, focus and lighting, and that the "
                 "markers are not too small in the image")
     out = found[found >= n_markers]
     if out.size:
         return (f"; markers were found but their ids ({', '.join(map(str, sorted(set(out.tolist()))[:8]))}) are out "
-                f"of this board's range 0..{n_markers - 1}: wrong dictionary or board size (--cols/--rows count "
+                f"of this board's range 0..{n_markers - 1}: wrong dictionary or board size ({_COLS_ROWS} count "
                 "SQUARES for a ChArUco board)")
     alt = Board("charuco", board.cols, board.rows, board.square, board.marker, board.dictionary, not board.legacy)
     if any(_detect_charuco(_gray(im), alt) is not None for im in images):
         return (f"; the markers form a board with the {'new' if board.legacy else 'legacy (OpenCV < 4.6)'} "
-                f"layout: {'drop' if board.legacy else 'add'} --legacy")
+                f"layout: {'drop' if board.legacy else 'add'} {option_ref('legacy')}")
     if board.cols != board.rows:
         sw = Board("charuco", board.rows, board.cols, board.square, board.marker, board.dictionary, board.legacy)
         if any(_detect_charuco(_gray(im), sw) is not None for im in images):
-            return f"; markers match a {board.rows}x{board.cols} board: swap --cols and --rows"
+            return f"; markers match a {board.rows}x{board.cols} board: swap {option_ref('cols')} and {option_ref('rows')}"
     return (f"; {found.size} markers with ids in range were seen but too few corners could be interpolated "
-            f"(at least {MIN_CHARUCO_CORNERS} per image): check --cols/--rows (squares) and --marker-mm, and "
+            f"(at least {MIN_CHARUCO_CORNERS} per image): check {_COLS_ROWS} (squares) and {option_ref('marker_mm')}, and "
             "show more of the board")
