@@ -33,15 +33,25 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Solve each take for each rig and write it as an action; every rig's file "
                                    "is saved with one action per take (the last one assigned).")
     _rig_args(r)
+    from ..core.cli.options import add_option_arguments
+    from ..core.formats.registry import help_text
+
     r.add_argument("--take", action="append", nargs="+", metavar="FILE",
-                   help="one take: CALIBRATION TRACKS2D (CSV file or OpenPose folder) or TRACKS3D (CSV/TRC); "
-                        "repeat for many takes")
+                   help="one take: CALIBRATION TRACKS2D [TRACKS2D ...] (one 2-D tracks file or folder, or one file "
+                        "per camera) or TRACKS3D; repeat for many takes. Calibration: "
+                        f"{help_text('calibration')}. 2-D tracks: {help_text('tracks2d')}. 3-D tracks: "
+                        f"{help_text('tracks3d')}")
     r.add_argument("--takes-dir", action="append", metavar="DIR",
-                   help="a folder of take folders, each with calibration.toml (or .yaml/.xml) + tracks2d.csv "
-                        "(or a tracks2d/ folder of OpenPose folders), or with tracks3d.csv / tracks3d.trc (or one "
-                        "*.trc); the take is named after its folder")
+                   help="a folder of take folders, each holding a calibration + 2-D tracks or 3-D tracks in any of "
+                        "the formats above (calibration.toml or caliscope's config.toml, tracks2d.csv or a tracks2d/ "
+                        "folder, tracks3d.csv / tracks3d.trc, else the one file of each kind the formats "
+                        "recognise, or one 2-D tracks file or OpenPose folder per camera); the take is named after "
+                        "its folder")
     r.add_argument("--take-dir", action="append", metavar="DIR",
                    help="one take folder (as in --takes-dir); repeat for many takes")
+    r.add_argument("--bodyparts", metavar="MAP",
+                   help="DeepLabCut: the body part(s) of each effector, a JSON file {effector: part or [parts]} or "
+                        "'Head=nose,LeftHand=left_wrist' (default: common DLC / COCO names); for every take")
     r.add_argument("--jobs", type=int, metavar="N", default=1,
                    help="run each take in its own process, N at a time (0 = all local cores); outputs go to "
                         "OUT_DIR/<take>/ and the reports are merged (default 1: every take in this process)")
@@ -49,17 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="action name of each take in order (default: the tracks file name)")
     r.add_argument("--mapping", metavar="MAP.json", help="bone mapping file (default: saved on the armature, "
                                                          "else auto-detected)")
-    o = r.add_argument_group("solver options")
-    o.add_argument("--fps", type=float, help="frame rate when the input has none")
-    # defaults None: core.solver.pipeline.SolveOptions' own defaults apply
-    o.add_argument("--error-bound", type=float, metavar="M", help="keyframe density: fit error bound in metres")
-    o.add_argument("--filter-strength", type=float, help="robust weighting strength 0..1")
-    o.add_argument("--ik-every-frame", action="store_true", help="solve the IK at every frame")
-    o.add_argument("--reach-tolerance", type=float, help="fraction of a limb's length a target may lie past reach")
-    o.add_argument("--align", choices=("auto", "keep", "estimate"), help="world alignment (default auto)")
-    o.add_argument("--no-scale", action="store_true", help="do not scale by the ratio of head heights")
-    o.add_argument("--limits", metavar="LIMITS.json", help='joint limits {"LeftArm": [[lo, hi] x 3], ...} in '
-                                                           "degrees (default: the paper's)")
+    add_option_arguments(r.add_argument_group("solver options (core.solver.options.SolveOptions)"))
     out = r.add_argument_group("output")
     out.add_argument("--out-dir", default=".", metavar="DIR", help="folder for the outputs (default: .)")
     out.add_argument("--output", default="{rig}_retargeted.blend", metavar="PATTERN",
@@ -141,33 +141,40 @@ def _takes(args) -> list:
                          "--takes-dir DIR")
     takes, names, used = [], list(args.take_name or []), set()
     for i, files in enumerate(args.take or []):
-        capture = files_from_arguments(files, f"--take #{i + 1}")
-        name = names[i] if i < len(names) else Path(files[-1].rstrip("/\\")).stem
+        capture = files_from_arguments(files, f"--take #{i + 1}", args.bodyparts)
+        name = names[i] if i < len(names) else capture.stem()
         takes.append(Take(_unique(name, used), capture))
     for folder in args.take_dir or []:
-        takes.append(Take(_unique(Path(folder.rstrip("/\\")).name, used), *take_from_folder(folder)))
+        takes.append(Take(_unique(Path(folder.rstrip("/\\")).name, used), *take_from_folder(folder, args.bodyparts)))
     for folder in args.takes_dir or []:
-        for take in discover_takes(folder):
+        for take in discover_takes(folder, args.bodyparts):
             takes.append(Take(_unique(take.name, used), take.files, take.problem))
     return takes
 
 
 def option_values(args) -> dict:
-    """The solver options given on the command line, as SolveOptions field values (flags not given are left
-    out, so SolveOptions' own defaults apply): the batch report's "options" and, through
-    options.make_solve_options, the solver's."""
+    """The solver options given on the command line, as SolveOptions field values (core.cli.options.option_values:
+    flags not given are left out, so SolveOptions' own defaults apply): the batch report's "options" and, through
+    SolveOptions.from_mapping, the solver's."""
+    from ..core.cli.options import option_values as given
+
+    return given(args)
+
+
+def option_word(name: str) -> str:
+    """How the batch names an option or input in an error: a solve option (or ``bodyparts``) by its flag, a take's
+    file by what it is (the batch gives them as ``--take`` / take folders, not one flag each)."""
+    from ..core.cli.common import flag
+    from ..core.formats.registry import KIND_LABELS
+
+    return f"the take's {KIND_LABELS[name]}" if name in KIND_LABELS else flag(name)
+
+
+def error_text(e: BaseException) -> str:
+    """An error as the batch prints it: the options it names worded by option_word."""
     from ..core.errors import InputError
 
-    opts = {"fps": args.fps, "error_bound": args.error_bound, "filter_strength": args.filter_strength,
-            "ik_every_frame": args.ik_every_frame or None, "reach_tolerance": args.reach_tolerance,
-            "align": args.align, "scale_mode": "none" if args.no_scale else None}
-    opts = {k: v for k, v in opts.items() if v is not None}
-    if args.limits:
-        try:
-            opts["limits"] = json.loads(Path(args.limits).read_text(encoding="utf-8"))
-        except (OSError, ValueError) as e:
-            raise InputError(f"cannot read joint limits: {e}", path=args.limits) from None
-    return opts
+    return e.text(option_word) if isinstance(e, InputError) else str(e)
 
 
 def _say(args, msg: str) -> None:
@@ -212,8 +219,8 @@ def _retarget_rig(args, rig: str | None, takes: list, values: dict, mapping: dic
         rig_file = _open_rig(rig)
         arm = find_armature(args.armature)
     except DOMAIN_ERRORS as e:
-        print(f"error: {e}", file=sys.stderr)
-        return [{"rig": rig, "ok": False, "error": str(e)}]
+        print(f"error: {error_text(e)}", file=sys.stderr)
+        return [{"rig": rig, "ok": False, "error": error_text(e)}]
     entries = []
     for take in takes:
         entry = _retarget_one(args, arm, rig_file, rig_name, take, values, mapping, out_dir)
@@ -238,7 +245,7 @@ def _retarget_one(args, arm, rig_file: str, rig_name: str, take, values: dict, m
     """One take (capture.Take) onto the open rig with the options ``values`` (option_values): its report entry
     (``ok`` False with the error on failure, an option out of range included)."""
     from ..core.errors import InputError
-    from .retarget.options import make_solve_options
+    from ..core.solver.options import SolveOptions
     from .retarget.report import render_contact_sheet
     from .retarget.take import retarget_take
 
@@ -246,7 +253,7 @@ def _retarget_one(args, arm, rig_file: str, rig_name: str, take, values: dict, m
     try:
         if take.problem:
             raise InputError(take.problem)
-        res = retarget_take(arm, take.files, make_solve_options(values), mapping=mapping, action_name=take.name,
+        res = retarget_take(arm, take.files, SolveOptions.from_mapping(values), mapping=mapping, action_name=take.name,
                             report=lambda m: _say(args, m))
         act = bpy.data.actions.get(res.action)
         if act is not None:
@@ -260,8 +267,8 @@ def _retarget_one(args, arm, rig_file: str, rig_name: str, take, values: dict, m
             entry["contact_sheet"] = str(render_contact_sheet(bpy.context.scene, arm, str(png),
                                                               report=lambda m: _say(args, m)))
     except DOMAIN_ERRORS as e:
-        entry["error"] = str(e)
-        print(f"error: {rig_name} / {take.name}: {e}", file=sys.stderr)
+        entry["error"] = error_text(e)
+        print(f"error: {rig_name} / {take.name}: {entry['error']}", file=sys.stderr)
     except Exception as e:  # keep going with the other takes; the report says what broke
         entry["error"] = f"unexpected {type(e).__name__}: {e}"
         print(f"error: {rig_name} / {take.name}: {entry['error']}", file=sys.stderr)
@@ -296,24 +303,22 @@ def set_child_command(prefix) -> None:
 def _child_argv(args, take: str, files, out_dir: Path, report: Path) -> list:
     """The ``retarget`` arguments of one take's process (every option of this run but the take selection);
     ``files`` is the take's capture.CaptureFiles."""
+    from ..core.cli.options import option_argv
+
     a = ["retarget"]
     for rig in args.rig or []:
         a += ["--rig", str(Path(rig).resolve())]
     if args.armature:
         a += ["--armature", args.armature]
-    paths = [files.tracks3d] if files.tracks3d else [files.calibration, files.tracks2d]
-    a += ["--take", *paths, "--take-name", take]
+    t2 = list(files.tracks2d) if isinstance(files.tracks2d, tuple) else [files.tracks2d]
+    a += ["--take", *([files.tracks3d] if files.tracks3d else [files.calibration, *t2]), "--take-name", take]
+    if files.bodyparts:
+        a += ["--bodyparts", str(Path(files.bodyparts).resolve()) if Path(files.bodyparts).is_file()
+              else files.bodyparts]
     if args.mapping:
         a += ["--mapping", str(Path(args.mapping).resolve())]
-    for flag, value in (("--fps", args.fps), ("--error-bound", args.error_bound),
-                        ("--filter-strength", args.filter_strength), ("--reach-tolerance", args.reach_tolerance),
-                        ("--align", args.align)):
-        if value is not None:
-            a += [flag, repr(value) if isinstance(value, float) else str(value)]
-    if args.limits:
-        a += ["--limits", str(Path(args.limits).resolve())]
-    a += [flag for flag, on in (("--ik-every-frame", args.ik_every_frame), ("--no-scale", args.no_scale),
-                                ("--quiet", args.quiet), ("--debug", args.debug)) if on]
+    a += option_argv(args)
+    a += [flag for flag, on in (("--quiet", args.quiet), ("--debug", args.debug)) if on]
     a += ["--out-dir", str(out_dir.resolve()), "--output", args.output, "--report", str(report.resolve())]
     if args.contact_sheet:
         a += ["--contact-sheet", args.contact_sheet]
@@ -471,7 +476,7 @@ def main(argv: list[str] | None = None, child_command: list | None = None) -> in
     try:
         return int(args.func(args) or 0)
     except DOMAIN_ERRORS as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {error_text(e)}", file=sys.stderr)
         return 2
     except Exception as e:
         if getattr(args, "debug", False):

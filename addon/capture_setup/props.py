@@ -9,6 +9,7 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
 from bpy.types import PropertyGroup
 
 from ...core.names import EFFECTORS
+from ..common.messages import register_fields, unregister_fields
 from .work import BOARD_DICTIONARY, DICTIONARIES, MARKER_DICTIONARY, MARKER_IDS, input_error, is_video
 
 _DICT_ITEMS = tuple((d, d, f"ArUco dictionary {d}") for d in DICTIONARIES)
@@ -118,6 +119,23 @@ def camera_sources(settings, field_name: str, what: str) -> dict:
     return out
 
 
+OPTION_FIELDS = {"cols": "board_cols", "rows": "board_rows", "square_mm": "square_mm", "marker_mm": "marker_mm",
+                 "dictionary": "board_dictionary", "legacy": "legacy", "every": "every", "origin": "origin",
+                 "fix_k3": "fix_k3", "shared_intrinsics": "shared_intrinsics", "max_image_error": "max_image_error",
+                 "sync": "sync", "max_lag": "max_lag", "ids": "marker_ids", "camera": (None, "a camera row")}
+"""The field of ER_CaptureSetup that holds each capture option a core error may name (the option's name is its
+``python -m core calibrate|track`` flag without the dashes: ``{opt:cols}`` is ``--cols`` there, Columns here)."""
+
 CLASSES = (ER_CaptureCamera, ER_CaptureSetup)
 """Registered before the Retarget settings, whose Scene.effector_retarget holds ER_CaptureSetup."""
-register, unregister = bpy.utils.register_classes_factory(CLASSES)
+_register_classes, _unregister_classes = bpy.utils.register_classes_factory(CLASSES)
+
+
+def register():
+    _register_classes()
+    register_fields("capture_setup", OPTION_FIELDS)
+
+
+def unregister():
+    unregister_fields(OPTION_FIELDS)
+    _unregister_classes()

@@ -1,20 +1,32 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The panel's words for an error: the one place where a core message naming a command-line option is reworded."""
+"""The panel's words for an error: every option a core message names (``{opt:name}``) becomes its field's label.
+
+The core names options in its messages as ``{opt:<name>}`` (core.errors.option_ref) and each front end words them:
+the command line as flags (core.cli.common.message), the panel here, as the label (RNA name) of the field that holds
+the option. Each feature declares which field holds which option (register_fields, at registration); the labels are
+read from the properties themselves, so a renamed field renames the message too.
+"""
 
 from __future__ import annotations
 
-import copy
+from ...core.errors import InputError, default_option_word
 
-# The core's messages name command-line flags; in the sidebar the same settings are fields of
-# Scene.effector_retarget. flag -> (path of the settings group below Scene.effector_retarget, property), or
-# (None, plain words) where the panel has no single field. Applied in this order (longest flag first where
-# one is the start of another). The labels are read from the properties themselves (their RNA names).
-FLAG_FIELDS = (
-    ("--cols", ("capture_setup", "board_cols")), ("--rows", ("capture_setup", "board_rows")),
-    ("--square-mm", ("capture_setup", "square_mm")), ("--marker-mm", ("capture_setup", "marker_mm")),
-    ("--dictionary", ("capture_setup", "board_dictionary")), ("--legacy", ("capture_setup", "legacy")),
-    ("--camera NAME PATH", (None, "a camera row")), ("--camera", (None, "a camera row")),
-)
+_FIELDS: dict = {}
+"""option (or load_capture input) name -> (settings group below Scene.effector_retarget or None, property), or a
+plain-words string where the panel has no single field (a camera row). Filled by register_fields."""
+
+
+def register_fields(group: str | None, fields: dict) -> None:
+    """Declare which property of Scene.effector_retarget (``group`` None) or of its pointer ``group`` (e.g.
+    "capture_setup") holds each option: ``{option name: property name, or (None, plain words)}``."""
+    for name, prop in fields.items():
+        _FIELDS[name] = prop[1] if isinstance(prop, tuple) else (group, prop)
+
+
+def unregister_fields(names) -> None:
+    """Forget the fields of ``names`` (a feature's unregister)."""
+    for name in names:
+        _FIELDS.pop(name, None)
 
 
 def field_label(group: str | None, prop: str) -> str | None:
@@ -31,36 +43,24 @@ def field_label(group: str | None, prop: str) -> str | None:
         return None
 
 
-def _flag(option: str) -> str:
-    return "--" + option.replace("_", "-")
+def option_label(name: str) -> str | None:
+    """The panel's words for option ``name``: its field's label (or the plain words declared), None when no field
+    holds it."""
+    where = _FIELDS.get(name)
+    if isinstance(where, str) or where is None:
+        return where
+    return field_label(*where)
 
 
 def panel_message(err: BaseException) -> str:
-    """What the sidebar reports for ``err``: its text with the command-line words replaced by the panel's.
-
-    When the error names the option it is about (``err.option``, a field name of core.solver.pipeline.SolveOptions,
-    which is also the name of the Scene.effector_retarget property), the option's flag in the text is replaced
-    by the panel field's label, or the label is added when the text has no flag. Otherwise the flags of
-    FLAG_FIELDS are replaced by their fields' labels. Errors without a ``message`` (not core InputErrors) are
-    reported as they are.
+    """What the sidebar reports for ``err``: a core InputError with every option it names worded as its field's
+    label (an option without a field keeps the core's "option <name>"); when the error is about an option
+    (``err.option``) its text does not name, the field is added ("(panel field: Label)"). Any other error as it is.
     """
-    message = getattr(err, "message", None)
-    if not isinstance(message, str):
+    if not isinstance(err, InputError):
         return str(err)
-    option = getattr(err, "option", None)
-    label = field_label(None, option) if isinstance(option, str) and option else None
-    if label is not None:
-        flag = _flag(option)
-        text = message.replace(flag, label) if flag in message else f"{message} (panel field: {label})"
-    else:
-        text = message
-        for flag, (group, prop) in FLAG_FIELDS:
-            if flag in text:
-                words = prop if group is None else field_label(group, prop)
-                if words:
-                    text = text.replace(flag, words)
-    if text == message:
-        return str(err)
-    worded = copy.copy(err)
-    worded.message = text
-    return str(worded)
+    text = err.text(lambda name: option_label(name) or default_option_word(name))
+    label = option_label(err.option) if err.option else None
+    if label and err.option not in err.options:
+        text += f" (panel field: {label})"
+    return text

@@ -7,14 +7,15 @@ import time
 from pathlib import Path
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
-from bpy.types import Operator
+from bpy.props import BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+from bpy.types import Operator, OperatorFileListElement
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ..common.guard import run_guarded
 from ..common.progress import wm_progress
-from .capture import CAPTURE_GLOB
-from .props import capture_from_settings, options_from_settings, reset_limits, store_summary, target_armature
+from .capture import capture_glob, source_items
+from .props import (SOLVE_OPTIONS, capture_from_settings, option_property, options_from_settings, reset_limits,
+                    store_summary, target_armature)
 
 
 class ER_OT_import_capture(Operator, ImportHelper):
@@ -24,21 +25,19 @@ class ER_OT_import_capture(Operator, ImportHelper):
     bl_label = "Import Stereo Capture"
     bl_options = {"REGISTER", "UNDO", "PRESET"}
 
-    filter_glob: StringProperty(default=CAPTURE_GLOB, options={"HIDDEN"})
-    source: EnumProperty(
-        name="Source", description="What the chosen file is",
-        items=(("AUTO", "Auto", "A calibration (.toml/.yaml/.xml) pairs with the 2-D tracks below; a .trc or a "
-                                "CSV with no calibration is 3-D tracks; a CSV with a calibration is 2-D tracks"),
-               ("TRACKS2D", "2-D Tracks", "The chosen file or folder is 2-D tracks; the calibration is below"),
-               ("TRACKS3D", "3-D Tracks", "The chosen file is 3-D tracks (no cameras)")),
-        default="AUTO")
-    calibration: StringProperty(name="Calibration", description="Calibration file (TOML, YAML or XML)",
-                                default="", subtype="FILE_PATH")
-    tracks2d: StringProperty(name="2-D Tracks", description="2-D tracks CSV, or a folder of OpenPose JSON folders; "
-                                                            "used when the chosen file is the calibration",
+    filter_glob: StringProperty(default=capture_glob(), options={"HIDDEN"})
+    files: CollectionProperty(type=OperatorFileListElement, options={"HIDDEN", "SKIP_SAVE"})
+    directory: StringProperty(subtype="DIR_PATH", options={"HIDDEN", "SKIP_SAVE"})
+    source: EnumProperty(name="Source", description="What the chosen file is", items=source_items(), default="AUTO")
+    calibration: StringProperty(name="Calibration", description="Calibration file, used when the chosen file is "
+                                                                "2-D tracks", default="", subtype="FILE_PATH")
+    tracks2d: StringProperty(name="2-D Tracks", description="2-D tracks (a file, or a folder of per-camera files or "
+                                                            "folders), used when the chosen file is the calibration",
                              default="", subtype="FILE_PATH")
-    fps: FloatProperty(name="Frame Rate", description="Frame rate when the files carry none (0 = the scene's)",
-                       default=0.0, min=0.0, max=1000.0, soft_max=240.0)
+    bodyparts: StringProperty(name="Body Parts", description="DeepLabCut: the body part(s) of each effector (empty "
+                                                             "= the common names; see the Retarget panel's field)",
+                              default="")
+    fps: option_property(SOLVE_OPTIONS["fps"])
     height: FloatProperty(name="Actor Height", description="Standing height of the body the targets are filtered "
                                                            "for when no target armature is set",
                           default=1.75, min=0.3, max=3.5, subtype="DISTANCE", unit="LENGTH")
@@ -54,6 +53,7 @@ class ER_OT_import_capture(Operator, ImportHelper):
         s = context.scene.effector_retarget
         self.calibration = self.calibration or s.calibration_path
         self.tracks2d = self.tracks2d or s.tracks2d_path
+        self.bodyparts = self.bodyparts or s.bodyparts
         self.fps = self.fps or s.fps
         return ImportHelper.invoke(self, context, event)
 
@@ -67,6 +67,7 @@ class ER_OT_import_capture(Operator, ImportHelper):
             body.prop(self, "source")
             body.prop(self, "calibration")
             body.prop(self, "tracks2d")
+            body.prop(self, "bodyparts")
             body.prop(self, "fps")
         header, body = layout.panel("ER_import_capture_scene", default_closed=False)
         header.label(text="Scene")
@@ -77,13 +78,17 @@ class ER_OT_import_capture(Operator, ImportHelper):
             body.prop(self, "height")
 
     def capture_files(self):
-        """The chosen file read with the dialog's Source, Calibration and 2-D Tracks: a capture.CaptureFiles."""
+        """The chosen file(s) read with the dialog's Source, Calibration, 2-D Tracks and Body Parts: a
+        capture.CaptureFiles (several files chosen at once: one per camera)."""
         from .capture import files_from_choice
 
         def path(p):
             return bpy.path.abspath(p) if p else ""
 
-        return files_from_choice(path(self.filepath), self.source, path(self.calibration), path(self.tracks2d))
+        names = [f.name for f in self.files if f.name]
+        chosen = [str(Path(path(self.directory)) / n) for n in names] if len(names) > 1 else path(self.filepath)
+        return files_from_choice(chosen, self.source, path(self.calibration), path(self.tracks2d),
+                                 self.bodyparts.strip())
 
     def execute(self, context):
         return run_guarded(self, context, lambda: self._execute(context))
@@ -99,15 +104,23 @@ class ER_OT_import_capture(Operator, ImportHelper):
                                  height=self.height, raw=self.import_raw, markers=self.import_markers,
                                  progress=progress, report=lambda m: self.report({"INFO"}, m))
         s.calibration_path = files.calibration or ""
-        s.tracks2d_path = files.tracks2d or ""
+        s.tracks2d_path = _one_path(files.tracks2d)
         s.tracks3d_path = files.tracks3d or ""
+        s.bodyparts = files.bodyparts or ""
         self.report({"INFO"}, f"Imported capture into '{res.collection}': {len(res.cameras)} camera(s), "
                               f"frames {res.frames[0]}-{res.frames[1]}")
         return {"FINISHED"}
 
 
+def _one_path(tracks2d) -> str:
+    """The panel's 2-D Tracks field for the tracks of an import: one path, or the folder of per-camera files."""
+    if isinstance(tracks2d, tuple):
+        return str(Path(tracks2d[0]).parent)
+    return tracks2d or ""
+
+
 def menu_import_capture(self, context):
-    self.layout.operator(ER_OT_import_capture.bl_idname, text="Stereo Capture (.toml/.csv/.trc)")
+    self.layout.operator(ER_OT_import_capture.bl_idname, text="Stereo Capture")
 
 
 class _ArmatureOperator:

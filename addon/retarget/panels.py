@@ -7,7 +7,11 @@ import bpy
 from bpy.types import Panel, UIList
 
 from ...core.names import LIMBS
-from .props import limit_prop_name, target_armature
+from .props import SOLVE_OPTIONS, limit_prop_name, target_armature
+
+OWN_PLACE = {"fps": "VIEW3D_PT_er_capture", "limits": "VIEW3D_PT_er_limits"}
+"""Solve options drawn in a panel of their own (the frame rate with the capture, the limits as their table); the
+Options panel draws every other one, in SolveOptions' order."""
 
 
 class ER_UL_bone_map(UIList):
@@ -61,6 +65,7 @@ class VIEW3D_PT_er_capture(_RetargetPanel, Panel):
         layout.prop(s, "calibration_path")
         layout.prop(s, "tracks2d_path")
         layout.prop(s, "tracks3d_path")
+        layout.prop(s, "bodyparts")
         layout.prop(s, "fps")
         layout.operator("er.import_capture", text="Import Capture...", icon="IMPORT")
 
@@ -103,8 +108,9 @@ class VIEW3D_PT_er_options(_RetargetPanel, Panel):
         layout = self.layout
         layout.use_property_split = True
         layout.use_property_decorate = False
-        for prop in ("filter_strength", "error_bound", "ik_every_frame", "reach_tolerance", "align", "scale_mode"):
-            layout.prop(s, prop)
+        for name in SOLVE_OPTIONS:
+            if name not in OWN_PLACE:
+                layout.prop(s, name)
 
 
 class VIEW3D_PT_er_limits(_RetargetPanel, Panel):

@@ -6,23 +6,25 @@ from __future__ import annotations
 import math
 
 import bpy
-from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty,
-                       PointerProperty, StringProperty)
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, FloatVectorProperty,
+                       IntProperty, PointerProperty, StringProperty)
 from bpy.types import PropertyGroup
 
+from ...core.formats.registry import help_text
 from ...core.names import LIMBS
+from ...core.solver.options import SolveOptions
 from ..capture_setup.props import ER_CaptureSetup
+from ..common.messages import register_fields, unregister_fields
 
-# The paper's joint-limit table, degrees, [limb][angle] = (low, high); theta1 of the right limbs in the
-# continuous form of core.solver.kinematics.JointLimits (the paper's [-180, -45] U [135, 180] is [135, 315]).
-# Kept here as plain numbers so that registering does not import numpy; a test checks it against
-# JointLimits.paper().
-PAPER_LIMITS_DEG = {
-    "LeftArm": ((-135.0, 45.0), (-90.0, 90.0), (0.0, 180.0)),
-    "RightArm": ((135.0, 315.0), (-90.0, 90.0), (0.0, 180.0)),
-    "LeftLeg": ((-135.0, 45.0), (-90.0, 90.0), (0.0, 180.0)),
-    "RightLeg": ((135.0, 315.0), (-90.0, 90.0), (0.0, 180.0)),
-}
+SOLVE_OPTIONS = SolveOptions.specs()
+"""Every solve option (core.solver.options): each is one property of ER_SceneSettings with its name, generated
+from its spec by option_property (the one place a panel option is declared)."""
+
+NOT_SET = {"fps": "0 = the scene's frame rate", "up": "(0, 0, 0) = estimated from the take"}
+"""What the "not set" value of an optional option means on the panel (0 for a number, the zero vector)."""
+DIRECTION_RANGE = 1.0
+"""A vector3 option is a direction: each component within +-this (any direction has such a vector)."""
+
 _ANGLE_LABEL = ("Plane (theta1)", "Swing (theta2)", "Bend (theta3)")
 _ANGLE_HELP = (
     "the plane the limb moves in, measured from the character's left (+X) towards up",
@@ -37,11 +39,16 @@ def limit_prop_name(limb: str, angle: int, bound: str) -> str:
     return f"{snake}_theta{angle + 1}_{bound}"
 
 
+def default_limits_degrees() -> dict:
+    """The limits option's default table (the paper's), ``{limb: [[lo, hi] x 3]}`` degrees."""
+    return SOLVE_OPTIONS["limits"].default.to_dict()
+
+
 def _limit_annotations() -> dict:
-    ann = {}
+    ann, table = {}, default_limits_degrees()
     for limb in LIMBS:
         for j in range(3):
-            lo, hi = PAPER_LIMITS_DEG[limb][j]
+            lo, hi = table[limb][j]
             for bound, deg in (("min", lo), ("max", hi)):
                 ann[limit_prop_name(limb, j, bound)] = FloatProperty(
                     name=f"{limb} {_ANGLE_LABEL[j]} {bound}",
@@ -60,6 +67,48 @@ ER_JointLimits = type("ER_JointLimits", (PropertyGroup,), {
 })
 
 
+def _sentence(text: str) -> str:
+    return text[:1].upper() + text[1:]
+
+
+def float_subtype(spec) -> tuple[str, str]:
+    """``(subtype, unit)`` of a number option's property: metres -> DISTANCE/LENGTH, a 0..1 fraction -> FACTOR,
+    anything else NONE (its unit is in the description)."""
+    if spec.unit == "m":
+        return "DISTANCE", "LENGTH"
+    if not spec.unit and spec.min == 0.0 and spec.max == 1.0:
+        return "FACTOR", "NONE"
+    return "NONE", "NONE"
+
+
+def option_property(spec):
+    """The bpy property of one solve option, from its core OptionSpec: name = label, description = help (+ unit,
+    range, what "not set" means), default, hard and soft limits, subtype; enum items = choices. An optional
+    number stores 0 for "not set" (its hard and soft minimum include 0), an optional vector the zero vector."""
+    facts = [f"range {spec.range_text()}"] if spec.range_text() else [spec.unit] if spec.unit else []
+    if spec.optional:
+        facts.append(NOT_SET.get(spec.name, "0 = not set"))
+    desc = _sentence(spec.help) + (f" ({'; '.join(facts)})" if facts else "")
+    kw = {"name": spec.label, "description": desc}
+    if spec.kind == "bool":
+        return BoolProperty(default=bool(spec.default), **kw)
+    if spec.kind == "choice":
+        return EnumProperty(items=tuple((i, label, _sentence(h)) for i, label, h in spec.choices),
+                            default=spec.default, **kw)
+    if spec.kind == "vector3":
+        return FloatVectorProperty(size=3, default=tuple(spec.default or (0.0, 0.0, 0.0)), min=-DIRECTION_RANGE,
+                                   max=DIRECTION_RANGE, subtype="XYZ", **kw)
+    if spec.kind == "limits":
+        return PointerProperty(type=ER_JointLimits, **kw)
+    subtype, unit = float_subtype(spec)
+    low = min(spec.min, 0.0) if spec.optional else spec.min
+    soft_low = spec.soft_min if spec.soft_min is not None else spec.min
+    return FloatProperty(default=0.0 if spec.default is None else spec.default, min=low, max=spec.max,
+                         soft_min=min(soft_low, 0.0) if spec.optional else soft_low,
+                         soft_max=spec.soft_max if spec.soft_max is not None else spec.max, subtype=subtype,
+                         unit=unit, precision=4 if spec.unit == "m" else 3, **kw)
+
+
 def limits_degrees(limits) -> dict:
     """The table as ``{"LeftArm": [[lo, hi], [lo, hi], [lo, hi]], ...}`` in degrees (JointLimits.from_dict).
 
@@ -70,11 +119,12 @@ def limits_degrees(limits) -> dict:
 
 
 def reset_limits(limits) -> None:
-    """Put the paper's table back."""
+    """Put the paper's table back (the limits option's default)."""
+    table = default_limits_degrees()
     for limb in LIMBS:
         for j in range(3):
             for k, b in enumerate(("min", "max")):
-                setattr(limits, limit_prop_name(limb, j, b), math.radians(PAPER_LIMITS_DEG[limb][j][k]))
+                setattr(limits, limit_prop_name(limb, j, b), math.radians(table[limb][j][k]))
 
 
 class ER_ResultSummary(PropertyGroup):
@@ -105,52 +155,26 @@ def _is_armature(_self, obj) -> bool:
 
 
 class ER_SceneSettings(PropertyGroup):
-    """The capture to retarget, the target armature and the solver options of this scene."""
+    """The capture to retarget, the target armature and the solver options of this scene (one property per solve
+    option, generated from its spec and named after it: see SOLVE_OPTIONS)."""
 
     calibration_path: StringProperty(
-        name="Calibration", description="Camera calibration: anipose/Pose2Sim TOML or OpenCV YAML/XML",
+        name="Calibration", description=_sentence(f"camera calibration: {help_text('calibration')}"),
         default="", subtype="FILE_PATH")
     tracks2d_path: StringProperty(
-        name="2-D Tracks", description="2-D effector tracks: a CSV file or a folder of OpenPose JSON folders",
+        name="2-D Tracks", description=_sentence(f"2-D tracks, a file, a folder of per-camera files or of per-camera "
+                                                 f"folders: {help_text('tracks2d')}"),
         default="", subtype="FILE_PATH")
     tracks3d_path: StringProperty(
-        name="3-D Tracks", description="3-D effector tracks (CSV HeadX..RightFootZ or OpenSim TRC); used instead "
-                                       "of calibration + 2-D tracks when set", default="", subtype="FILE_PATH")
-    fps: FloatProperty(
-        name="Frame Rate", description="Frame rate of the capture when its files carry none (0 = the scene's)",
-        default=0.0, min=0.0, max=1000.0, soft_max=240.0, precision=3)
+        name="3-D Tracks", description=_sentence(f"3-D tracks, used instead of calibration + 2-D tracks when set: "
+                                                 f"{help_text('tracks3d')}"), default="", subtype="FILE_PATH")
+    bodyparts: StringProperty(
+        name="Body Parts", description="DeepLabCut: the body part(s) of each effector, a JSON file {effector: part "
+                                       "or [parts]} or 'Head=nose,LeftHand=left_wrist' (empty = the common DLC / "
+                                       "COCO names)", default="")
     armature: PointerProperty(
         name="Armature", description="The character rig the motion is written to", type=bpy.types.Object,
         poll=_is_armature)
-    error_bound: FloatProperty(
-        name="Keyframe Error Bound", description="Keyframe density: the fitted curves stay within this distance "
-                                                 "of the de-noised targets (smaller = more keys)",
-        default=0.005, min=0.0005, max=0.5, soft_max=0.1, subtype="DISTANCE", unit="LENGTH", precision=4)
-    filter_strength: FloatProperty(
-        name="Filter Strength", description="Robust weighting of the curve fits: 0 = plain least squares, "
-                                            "1 = twice the paper's windows", default=0.5, min=0.0, max=1.0,
-        subtype="FACTOR")
-    ik_every_frame: BoolProperty(
-        name="IK Every Frame", description="Solve the IK at every frame instead of only at the keyframes "
-                                           "(slower, follows the targets more closely)", default=False)
-    reach_tolerance: FloatProperty(
-        name="Reach Tolerance", description="Fraction of a limb's length a target may lie beyond full reach "
-                                            "before the sample is dropped", default=0.15, min=0.0, max=2.0,
-        soft_max=0.5, subtype="FACTOR")
-    align: EnumProperty(
-        name="World Alignment", description="How the capture's world is put upright on the floor",
-        items=(("auto", "Auto", "Keep an upright calibration world, estimate the floor otherwise"),
-               ("keep", "Keep", "Use the calibration's world as it is"),
-               ("estimate", "Estimate", "Estimate up and floor from the motion")),
-        default="auto")
-    scale_mode: EnumProperty(
-        name="Scale", description="How the actor's motion is scaled to the character",
-        items=(("head_height", "Head Height", "Scale by the ratio of the character's and actor's head heights "
-                                              "(the paper)"),
-               ("none", "None", "Keep the actor's positions unchanged")),
-        default="head_height")
-    limits: PointerProperty(type=ER_JointLimits, name="Joint Limits",
-                            description="The IK's joint-limit table (defaults: the paper's)")
     show_limits: BoolProperty(name="Show Joint Limits", description="Show the joint-limit table", default=False)
     contact_sheet_path: StringProperty(
         name="Contact Sheet", description="Where Render Contact Sheet writes its PNG", default="//contact_sheet.png",
@@ -159,6 +183,9 @@ class ER_SceneSettings(PropertyGroup):
                             description="Summary of the last retarget in this scene")
     capture_setup: PointerProperty(type=ER_CaptureSetup, name="Capture Setup",
                                    description="Cameras, board and markers of a capture made from video")
+
+
+ER_SceneSettings.__annotations__.update({name: option_property(spec) for name, spec in SOLVE_OPTIONS.items()})
 
 
 class ER_BoneMapItem(PropertyGroup):
@@ -186,25 +213,30 @@ def scene_fps(scene) -> float:
     return scene.render.fps / scene.render.fps_base
 
 
+def option_value(settings, spec):
+    """The plain value of one solve option in the panel (what SolveOptions.from_mapping takes): None for an
+    optional option left at its "not set" value, the limits as the degrees table."""
+    value = getattr(settings, spec.name)
+    if spec.kind == "limits":
+        return limits_degrees(value)
+    if spec.kind == "vector3":
+        value = tuple(float(v) for v in value)
+        return None if spec.optional and not any(value) else value
+    if spec.kind == "float":
+        value = float(value)
+        return None if spec.optional and value == 0.0 else value
+    return bool(value) if spec.kind == "bool" else str(value)
+
+
 def options_from_settings(settings, fps: float = 0.0):
-    """Scene.effector_retarget -> the checked core.solver.pipeline.SolveOptions of the panel's fields.
+    """Scene.effector_retarget -> the checked core.solver.options.SolveOptions of the panel's fields.
 
     The panel's Frame Rate is the rate when the capture's files carry none: 0 = the scene's (``fps``, an
-    operator's own Frame Rate, wins when it is not 0). The joint limits go as the degrees table.
+    operator's own Frame Rate, wins when it is not 0).
     """
-    from .options import make_solve_options
-
-    rate = fps or settings.fps or scene_fps(settings.id_data)
-    return make_solve_options({
-        "fps": float(rate),
-        "error_bound": float(settings.error_bound),
-        "filter_strength": float(settings.filter_strength),
-        "ik_every_frame": bool(settings.ik_every_frame),
-        "reach_tolerance": float(settings.reach_tolerance),
-        "align": settings.align,
-        "scale_mode": settings.scale_mode,
-        "limits": limits_degrees(settings.limits),
-    })
+    values = {name: option_value(settings, spec) for name, spec in SOLVE_OPTIONS.items()}
+    values["fps"] = float(fps or values["fps"] or scene_fps(settings.id_data))
+    return SolveOptions.from_mapping(values)
 
 
 def capture_from_settings(settings):
@@ -215,7 +247,7 @@ def capture_from_settings(settings):
         return bpy.path.abspath(p) if p else None
 
     return CaptureFiles(calibration=path(settings.calibration_path), tracks2d=path(settings.tracks2d_path),
-                        tracks3d=path(settings.tracks3d_path))
+                        tracks3d=path(settings.tracks3d_path), bodyparts=settings.bodyparts.strip() or None)
 
 
 def target_armature(context):
@@ -242,12 +274,18 @@ def store_summary(settings, result, seconds: float = 0.0) -> None:
     r.seconds = seconds
 
 
+OPTION_FIELDS = {**{name: name for name in SOLVE_OPTIONS}, "calibration": "calibration_path",
+                 "tracks2d": "tracks2d_path", "tracks3d": "tracks3d_path", "bodyparts": "bodyparts"}
+"""The field of Scene.effector_retarget that holds each option a core error may name: every solve option (named
+after it) and load_capture's inputs (messages.panel_message words them with these fields' labels)."""
+
 CLASSES = (ER_JointLimits, ER_ResultSummary, ER_SceneSettings, ER_BoneMapItem, ER_ObjectSettings)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(CLASSES)
 
 
 def register():
     _register_classes()
+    register_fields(None, OPTION_FIELDS)
     bpy.types.Scene.effector_retarget = PointerProperty(type=ER_SceneSettings, name="Effector Retarget",
                                                         description="Effector Retarget settings of this scene")
     bpy.types.Object.effector_retarget = PointerProperty(type=ER_ObjectSettings, name="Effector Retarget",
@@ -255,6 +293,7 @@ def register():
 
 
 def unregister():
+    unregister_fields(OPTION_FIELDS)
     del bpy.types.Object.effector_retarget
     del bpy.types.Scene.effector_retarget
     _unregister_classes()

@@ -70,7 +70,7 @@ def retarget_take(armature_obj, capture: CaptureFiles, options=None, *, mapping:
     ----------
     armature_obj : bpy.types.Object, an armature
     capture : CaptureFiles, a calibration + 2-D tracks (file or folder) or 3-D tracks
-    options : core.solver.pipeline.SolveOptions or None (the defaults); options.make_solve_options builds one
+    options : core.solver.options.SolveOptions or None (the defaults); SolveOptions.from_mapping builds one
     mapping : role -> bone; default the armature's saved mapping, else auto-detection
     progress : callable(fraction) or None; it may raise core.errors.Cancelled to stop (the file is rolled back)
     """

@@ -8,6 +8,8 @@ API (every front end uses these; nothing else should dispatch on file names):
   ``layout``, ``detect(path)``, ``read``, ``needs``, ``doc``); ``formats(kind)``, ``get_format(name)``.
 * ``reader_for(source, kind) -> Format``: the format that reads ``source`` (a path, a list of paths or a
   dict camera -> path); FormatError listing the supported formats otherwise.
+* ``kind_of(source) -> str | None``: what a file (or folder, or list of per-camera files) holds, from the formats
+  that recognise it (a file chooser's "what did the user pick").
 * ``file_glob(kind) -> "*.csv;*.json"``: Blender's ``filter_glob`` for a file browser of that kind.
 * ``help_text(kind) -> str``: the supported formats in words (CLI ``--help``, tooltips).
 * ``read_calibration(path)``, ``read_tracks2d(source, cameras=None, **options)``, ``read_tracks3d(path)``,
@@ -350,8 +352,8 @@ def help_text(kind: str) -> str:
     return "; ".join(parts)
 
 
-def file_glob(kind: str) -> str:
-    """A file browser's filter for ``kind``: ``"*.csv;*.json"`` (Blender's ``filter_glob``)."""
+def file_glob(kind: str | None = None) -> str:
+    """A file browser's filter for ``kind`` (every kind when None): ``"*.csv;*.json"`` (Blender's ``filter_glob``)."""
     exts = dict.fromkeys(e for f in formats(kind) for e in f.extensions)
     return ";".join(f"*{e}" for e in exts)
 
@@ -399,6 +401,27 @@ def reader_for(source, kind: str) -> Format:
             return f
     what = "folder" if paths[0].is_dir() else f"format {paths[0].suffix or '(no extension)'!r}"
     raise _error(kind)(f"unknown {KIND_LABELS[kind]} {what}: expected {help_text(kind)}", path=str(paths[0]))
+
+
+def kind_of(source) -> str | None:
+    """What ``source`` holds (one of KINDS), from the formats that recognise its content (``detect``, never the
+    extension alone); None when none does or a path does not exist.
+
+    ``source``: a path (a folder of per-camera files or OpenPose folders reads as 2-D tracks), a list of paths
+    (one per camera) or a dict camera -> path."""
+    paths = _paths(source)
+    if not paths or not all(p.exists() for p in paths):
+        return None
+    for f in FORMATS:
+        if all(f.detect(p) for p in paths):
+            return f.kind
+    if len(paths) == 1 and paths[0].is_dir():
+        try:
+            reader_for(paths[0], "tracks2d")
+        except InputError:
+            return None
+        return "tracks2d"
+    return None
 
 
 # -- readers every front end uses -----------------------------------------------------------------------------

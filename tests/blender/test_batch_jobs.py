@@ -40,7 +40,8 @@ def test_discover_takes_and_problems(ext, tmp_path):
     (d / ".hidden").mkdir()
     found = capture.discover_takes(d)
     assert [t.name for t in found] == ["notes", "take_0", "trc_take"]
-    assert found[0].files is None and "no calibration.toml + tracks2d.csv" in found[0].problem
+    assert found[0].files is None and "no calibration + 2-D tracks and no 3-D tracks" in found[0].problem
+    assert "OpenPose JSON folders" in found[0].problem          # the problem lists the registry's formats
     assert found[1].files == capture.CaptureFiles(calibration=str((d / "take_0" / "calibration.toml").resolve()),
                                                   tracks2d=str((d / "take_0" / "tracks2d.csv").resolve()))
     assert found[1].problem is None
@@ -57,16 +58,21 @@ def test_child_arguments_carry_every_option(ext, tmp_path):
                          "--armature", "Arm", "--mapping", "m.json", "--fps", "50", "--error-bound", "0.01",
                          "--filter-strength", "0.3", "--reach-tolerance", "0.2", "--align", "keep",
                          "--ik-every-frame", "--no-scale", "--limits", "l.json", "--contact-sheet", "{rig}.png",
+                         "--max-reprojection-px", "7.5", "--up", "0", "1", "0", "--bodyparts", "Head=nose",
                          "--output", "{rig}.blend", "--quiet", "--jobs", "0"])
     files = ext_module("addon.retarget.capture").CaptureFiles
-    cap = files(calibration="/c.toml", tracks2d="/t.csv")
+    cap = files(calibration="/c.toml", tracks2d="/t.csv", bodyparts="Head=nose")
     child = p.parse_args(cli._child_argv(args, "walk", cap, tmp_path / "walk", tmp_path / "walk" / "r.json"))
     assert child.take == [["/c.toml", "/t.csv"]] and child.take_name == ["walk"] and child.takes_dir is None
+    assert child.bodyparts == "Head=nose" and (child.max_reprojection_px, child.up) == (7.5, [0.0, 1.0, 0.0])
+    per_camera = files(calibration="/c.toml", tracks2d=("/a.json", "/b.json"))
+    assert p.parse_args(cli._child_argv(args, "w", per_camera, tmp_path, tmp_path / "r.json")).take == [
+        ["/c.toml", "/a.json", "/b.json"]]
     assert child.jobs == 1 and child.out_dir == str((tmp_path / "walk").resolve())
     assert child.report == str((tmp_path / "walk" / "r.json").resolve())
     assert child.rig == [os.path.abspath("a.blend"), os.path.abspath("b.blend")]
     for k in ("armature", "fps", "error_bound", "filter_strength", "reach_tolerance", "align", "ik_every_frame",
-              "no_scale", "contact_sheet", "output", "quiet"):
+              "no_scale", "max_reprojection_px", "up", "contact_sheet", "output", "quiet"):
         assert getattr(child, k) == getattr(args, k), k
     assert child.mapping == os.path.abspath("m.json") and child.limits == os.path.abspath("l.json")
     t3 = p.parse_args(cli._child_argv(args, "t", files(tracks3d="/x.trc"), tmp_path, tmp_path / "r.json"))

@@ -163,7 +163,7 @@ def test_existing_action_is_kept_byte_for_byte(take):
     assert act.use_fake_user, "the replaced action must keep a user, or saving the file would drop it"
     ob.animation_data.action = act
     bad = files(tracks3d=take.tracks3d + ".missing.csv")
-    assert_fails_and_changes_nothing(ob, bad, errors().InputError, r"does not exist")
+    assert_fails_and_changes_nothing(ob, bad, errors().InputError, r"missing\.csv: no such file or folder")
     assert ob.animation_data.action == act and _user_keys(act) == keys
 
 

@@ -87,6 +87,13 @@ def _board():
                                                       BOARD["square_mm"], BOARD["marker_mm"], BOARD["dictionary"])
 
 
+def _label(prop):
+    """The label (RNA name) of a Capture Setup field: what the panel's messages say for its option."""
+    import bpy
+
+    return bpy.types.ER_CaptureSetup.bl_rna.properties[prop].name
+
+
 def _clips():
     import bpy
 
@@ -259,7 +266,7 @@ def test_calibrate_operator_sets_the_capture_and_reports(ext, capture, tmp_path)
     assert len([c for c in bpy.data.collections if c.name.startswith("Calibrated Cameras")]) == 2
 
 
-def test_wrong_board_size_changes_nothing_and_names_the_board(ext, capture, tmp_path):
+def test_wrong_board_size_changes_nothing_and_names_the_board(ext, capture, tmp_path, capsys):
     import bpy
 
     s = bpy.context.scene.effector_retarget
@@ -271,6 +278,13 @@ def test_wrong_board_size_changes_nothing_and_names_the_board(ext, capture, tmp_
     with pytest.raises(RuntimeError, match=r"no ChArUco board of 4x3 squares \(120 mm, markers 90 mm, DICT_5X5_100\)"
                                            r".*camera 'cam1'.*board size \(Columns/Rows count SQUARES"):
         bpy.ops.er.calibrate_cameras()
+    # the same diagnosis on the command line names the flags (one message in the core, each front end words it)
+    assert f"{_label('board_cols')}/{_label('board_rows')}" == "Columns/Rows"
+    rc = ext_module("core.cli").main(["calibrate", "--camera", "cam1", capture["board_sources"]["cam1"], "--board",
+                                      "charuco", "--cols", "4", "--rows", "3", "--square-mm", "120", "--marker-mm",
+                                      "90", "--dictionary", "DICT_5X5_100", "--out", str(tmp_path / "c.toml")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "camera 'cam1'" in err and "board size (--cols/--rows count SQUARES" in err, err
     assert scene_state() == before and _clips() == clips
     assert (s.calibration_path, cs.collection, cs.summary) == paths
     assert not any(tmp_path.iterdir())
@@ -279,6 +293,10 @@ def test_wrong_board_size_changes_nothing_and_names_the_board(ext, capture, tmp_
     with pytest.raises(RuntimeError, match=r"no chessboard of 9x6 inner corners, 120 mm squares found .* "
                                            r"camera 'cam1'.*Columns/Rows count inner corners"):
         bpy.ops.er.calibrate_cameras()
+    rc = ext_module("core.cli").main(["calibrate", "--camera", "cam1", capture["board_sources"]["cam1"], "--board",
+                                      "chessboard", "--cols", "9", "--rows", "6", "--square-mm", "120", "--out",
+                                      str(tmp_path / "c.toml")])
+    assert rc == 2 and "--cols/--rows count inner corners" in capsys.readouterr().err
     assert scene_state() == before and _clips() == clips
     # preconditions: a row without a source, two rows with one name
     _set_rows(cs, [("cam1", "", "")])

@@ -49,8 +49,11 @@ def test_usage_errors_are_one_line(ext, capsys, tmp_path):
     cli = ext_module("addon.cli")
     assert cli.cli_command(["retarget"]) == 2  # --take is required
     assert "--take" in capsys.readouterr().err
-    assert cli.cli_command(["retarget", "--take", "a", "b", "c"]) == 2
-    assert "--take #1: give CALIBRATION TRACKS2D or TRACKS3D, got 3 files" in capsys.readouterr().err
+    tracks = tmp_path / "tracks2d.csv"
+    tracks.write_text("frame,camera,effector,x,y\n1,left,Head,1,2\n")
+    assert cli.cli_command(["retarget", "--take", str(tracks)]) == 2      # 2-D tracks alone: no calibration
+    assert (f"--take #1: {tracks} is 2-D tracks: give the calibration before them (--take CALIBRATION TRACKS2D)"
+            in capsys.readouterr().err)
     assert cli.cli_command(["detect", "--rig", str(tmp_path / "nope.blend")]) == 2
     assert f"rig file not found: {tmp_path / 'nope.blend'}" in capsys.readouterr().err
 
@@ -129,7 +132,7 @@ def test_batch_keeps_going_and_reports_failures(ext, tmp_path, monkeypatch):
     assert rc == 1
     res = json.loads(report.read_text())["results"]
     assert res[0]["ok"] is False and "rig file not found" in res[0]["error"] and "gone.blend" in res[0]["error"]
-    assert res[1]["ok"] is False and f"does not exist: {missing_take}" in res[1]["error"]
+    assert res[1]["ok"] is False and f"{missing_take}: no such file or folder" in res[1]["error"]
     assert res[2]["ok"] is True and res[2]["output"] == str(tmp_path / "rigA_retargeted.blend")
     assert (tmp_path / "rigA_retargeted.blend").is_file()
     # a wrong armature name lists the ones there are

@@ -163,8 +163,13 @@ def test_import_operator_calibration_and_2d_tracks(ext, monkeypatch):
     assert sorted(o.name for o in cams) == sorted(f"tracks2d.{n}" for n in names)
     assert bpy.context.scene.camera.name == f"tracks2d.{names[0]}"
     # the tracks chosen in the browser need the calibration in the side panel
-    with pytest.raises(RuntimeError, match="2-D tracks need a calibration"):
+    with pytest.raises(RuntimeError, match=r"the chosen file is 2-D tracks \(2-D tracks CSV\): they need a "
+                                           r"calibration, set Calibration in the side panel"):
         bpy.ops.er.import_capture(filepath=str(tracks), source="TRACKS2D")
+    # recognised by its content too (not read as 3-D tracks, which would say "bad header ... expected HeadX")
+    bpy.context.scene.effector_retarget.calibration_path = ""
+    with pytest.raises(RuntimeError, match=r"2-D tracks \(2-D tracks CSV\): they need a calibration, set Calibration"):
+        bpy.ops.er.import_capture(filepath=str(tracks))
     with pytest.raises(RuntimeError, match="chosen file is a calibration: set 2-D Tracks"):
         bpy.ops.er.import_capture(filepath=str(cal))
 

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The panel's words for the core's errors (addon.common.messages.panel_message, used by every operator): the
-option an error names becomes its panel field's label, read from the property itself; without one the
-command-line flags of the core's messages become the Capture Setup fields' labels."""
+"""The panel's words for the core's errors (addon.common.messages.panel_message, used by every operator): each option
+a message names (``{opt:name}``) becomes the label of the field that holds it, read from the property itself, for
+every solve option, load_capture input and Capture Setup option; the command line words the same error as flags."""
 
 from __future__ import annotations
 
@@ -10,11 +10,12 @@ import pytest
 from blender_env import ext_module
 
 
-def _error(message, option=None, **kw):
-    e = ext_module("core.errors").InputError(message, **kw)
-    if option is not None:
-        e.option = option  # what core.errors.InputError(..., option=) sets
-    return e
+def _error(message, **kw):
+    return ext_module("core.errors").InputError(message, **kw)
+
+
+def _ref(name):
+    return ext_module("core.errors").option_ref(name)
 
 
 def _label(prop, group=None):
@@ -26,30 +27,51 @@ def _label(prop, group=None):
     return rna.properties[prop].name
 
 
-def test_an_errors_option_becomes_its_fields_label(ext):
+def test_every_option_is_worded_with_its_fields_label(ext):
+    """Every solve option (its field is named after it), every load_capture input and every Capture Setup option
+    the core may name: the panel says the field's label, the command line the flag."""
     pm = ext_module("addon.common.messages").panel_message
-    assert _label("error_bound") == "Keyframe Error Bound"
+    flag_message = ext_module("core.cli.common").message
+    retarget = ext_module("addon.retarget.props").OPTION_FIELDS
+    setup = ext_module("addon.capture_setup.props").OPTION_FIELDS
+    specs = ext_module("core.solver.options").SolveOptions.specs()
+    assert set(specs) <= set(retarget) and {"calibration", "tracks2d", "tracks3d", "bodyparts"} <= set(retarget)
+    fields = [(n, None, p) for n, p in retarget.items()] + [(n, "capture_setup", p) for n, p in setup.items()
+                                                             if isinstance(p, str)]
+    for name, group, prop in fields:
+        e = _error(f"raise {_ref(name)} a little", path="/t.csv")
+        assert pm(e) == f"/t.csv: raise {_label(prop, group)} a little", name
+        assert flag_message(e) == f"/t.csv: raise --{name.replace('_', '-')} a little", name
+    assert pm(_error(f"add {_ref('camera')}")) == "add a camera row"
+    assert _label("error_bound") == specs["error_bound"].label == "Error Bound"
+
+
+def test_the_option_an_error_is_about_is_named_when_its_text_does_not(ext):
+    pm = ext_module("addon.common.messages").panel_message
     assert pm(_error("the bound must be between 0.0005 and 0.5 m, got 2", option="error_bound")) == (
-        "the bound must be between 0.0005 and 0.5 m, got 2 (panel field: Keyframe Error Bound)")
-    # the flag, when the text still names it, is replaced in place; the file and place stay in front
-    assert pm(_error("too small: raise --reach-tolerance", option="reach_tolerance", path="/t.csv",
-                     where="line 3")) == "/t.csv, line 3: too small: raise Reach Tolerance"
-    # an option the panel has no field for: the text as it is (apart from the flags the panel knows)
-    assert pm(_error("above 15 px", option="max_reprojection_px")) == "above 15 px"
-
-
-def test_without_an_option_the_flags_become_the_capture_setup_labels(ext):
-    pm = ext_module("addon.common.messages").panel_message
-    msg = pm(_error("no board: check --cols/--rows, --square-mm and --legacy; pass at least one --camera NAME PATH",
-                    path="/b.avi"))
-    assert msg == (f"/b.avi: no board: check {_label('board_cols', 'capture_setup')}/"
-                   f"{_label('board_rows', 'capture_setup')}, {_label('square_mm', 'capture_setup')} and "
-                   f"{_label('legacy', 'capture_setup')}; pass at least one a camera row")
-    assert msg.startswith("/b.avi: no board: check Columns/Rows, Square (mm) and Legacy Layout")
+        "the bound must be between 0.0005 and 0.5 m, got 2 (panel field: Error Bound)")
+    # named in the text: worded in place, nothing added; the file and place stay in front
+    assert pm(_error(f"too small: raise {_ref('reach_tolerance')}", path="/t.csv", where="line 3")) == (
+        "/t.csv, line 3: too small: raise Reach Tolerance")
+    # a name no field holds keeps the core's words
+    assert pm(_error(f"set {_ref('no_such_option')}")) == "set option no_such_option"
     plain = _error("nothing to reword", where="camera 'a'")
     assert pm(plain) == str(plain) == "camera 'a': nothing to reword"
     mapping_error = ext_module("addon.retarget.mapping").MappingError("role 'root' has no bone")
     assert pm(mapping_error) == "role 'root' has no bone"
+
+
+def test_the_board_diagnoses_say_the_capture_setup_fields(ext):
+    """core/capture/boards.py names the board options; in Blender they read as the Capture Setup labels."""
+    pm = ext_module("addon.common.messages").panel_message
+    boards = ext_module("core.capture.boards")
+    with pytest.raises(ext_module("core.errors").InputError) as e:
+        boards.Board("charuco", 7, 5, 0.04, 0.05)
+    assert pm(e.value).startswith(f"ChArUco {_label('marker_mm', 'capture_setup')} must be positive")
+    assert ext_module("core.cli.common").message(e.value).startswith("ChArUco --marker-mm must be positive")
+    with pytest.raises(ext_module("core.errors").InputError) as e:
+        boards.Board("chessboard", 1, 6, 0.025)
+    assert pm(e.value).startswith("board Columns (inner corners) must be")
 
 
 def test_operators_report_in_the_panels_words(ext, monkeypatch):
@@ -61,9 +83,9 @@ def test_operators_report_in_the_panels_words(ext, monkeypatch):
     take = ext_module("addon.retarget.take")
 
     def refuse(*a, **k):
-        raise _error("must be in [0, 2], got 3", option="reach_tolerance")
+        raise _error(f"{_ref('reach_tolerance')} must be in [0, 2], got 3")
 
     monkeypatch.setattr(take, "retarget_take", refuse)
     bpy.context.scene.effector_retarget.armature = basic_rig()
-    with pytest.raises(RuntimeError, match=r"must be in \[0, 2\], got 3 \(panel field: Reach Tolerance\)"):
+    with pytest.raises(RuntimeError, match=r"Reach Tolerance must be in \[0, 2\], got 3"):
         bpy.ops.er.retarget()

@@ -88,25 +88,178 @@ def test_every_property_is_described(ext):
                 assert p.hard_min > -math.inf and p.hard_max < math.inf, f"{cls.__name__}.{p.identifier} limits"
 
 
-def test_defaults_are_the_papers_and_the_pipelines(ext):
+def _expected_property(spec):
+    """What the panel property of a solve option must be, from its core OptionSpec alone (docs/addon_architecture.md:
+    name = label, the help in the description, default, hard and soft limits, subtype by unit, enum items = choices;
+    an optional number keeps 0 for "not set", an optional vector the zero vector)."""
+    if spec.kind == "bool":
+        return {"type": "BOOLEAN", "default": bool(spec.default)}
+    if spec.kind == "choice":
+        return {"type": "ENUM", "default": spec.default, "items": [(i, label) for i, label, _ in spec.choices]}
+    if spec.kind == "vector3":
+        return {"type": "FLOAT", "default": [0.0, 0.0, 0.0], "subtype": "XYZ"}
+    if spec.kind == "limits":
+        return {"type": "POINTER"}
+    low = min(spec.min, 0.0) if spec.optional else spec.min
+    soft = spec.soft_min if spec.soft_min is not None else spec.min
+    subtype = "DISTANCE" if spec.unit == "m" else "FACTOR" if (spec.min, spec.max, spec.unit) == (0.0, 1.0, "") \
+        else "NONE"
+    return {"type": "FLOAT", "default": 0.0 if spec.default is None else spec.default, "hard": (low, spec.max),
+            "soft": (min(soft, 0.0) if spec.optional else soft,
+                     spec.soft_max if spec.soft_max is not None else spec.max), "subtype": subtype}
+
+
+def _rna_property(rna):
+    got = {"type": rna.type}
+    if rna.type == "ENUM":
+        got.update(default=rna.default, items=[(i.identifier, i.name) for i in rna.enum_items])
+    elif rna.type == "FLOAT":
+        got.update(default=list(rna.default_array) if rna.is_array else rna.default, subtype=rna.subtype)
+        if not rna.is_array:
+            got.update(hard=(rna.hard_min, rna.hard_max), soft=(rna.soft_min, rna.soft_max))
+    elif rna.type == "BOOLEAN":
+        got["default"] = rna.default
+    return got
+
+
+def _approx(d):
+    return {k: (pytest.approx(v, rel=1e-6) if k in ("default", "hard", "soft") and not isinstance(v, str) else v)
+            for k, v in d.items()}
+
+
+def test_every_solve_option_is_one_panel_property_made_from_its_spec(ext):
+    """The panel's solve options are the specs: one property of Scene.effector_retarget per option, named after it,
+    whose label, description, default, limits, subtype and enum items are the spec's (float32 defaults to 1e-6)."""
     import bpy
 
-    kin = ext_module("core.solver.kinematics")
-    pipeline = ext_module("core.solver.pipeline")
+    specs = ext_module("core.solver.options").SolveOptions.specs()
+    rna = bpy.types.Scene.bl_rna.properties["effector_retarget"].fixed_type.properties
+    for name, spec in specs.items():
+        prop = rna[name]
+        assert prop.name == spec.label, name
+        assert prop.description.lower().startswith(spec.help.lower()), name
+        assert _approx(_rna_property(prop)) == _expected_property(spec), name
+    assert "0 = the scene's frame rate" in rna["fps"].description
+    assert rna["limits"].fixed_type.identifier == "ER_JointLimits"
+
+
+def test_the_panels_options_are_the_specs_values(ext):
+    """Left alone, the panel gives SolveOptions' defaults (the scene's rate for the frame rate, up not set); every
+    field reaches the solver; a changed bound of the limit table reaches it in degrees; Reset puts the paper back."""
+    import bpy
+
+    opt_mod = ext_module("core.solver.options")
     props = ext_module("addon.retarget.props")
     s = bpy.context.scene.effector_retarget
-    lim = props.limits_degrees(s.limits)
-    np.testing.assert_allclose(kin.JointLimits.from_dict(lim).table, kin.JointLimits.paper().table, atol=1e-4)
-    ref = pipeline.SolveOptions()
+    got = props.options_from_settings(s).to_mapping()
+    ref = opt_mod.SolveOptions(fps=bpy.context.scene.render.fps / bpy.context.scene.render.fps_base).to_mapping()
+    assert got.keys() == ref.keys()
+    for name in ref:
+        assert got[name] == (pytest.approx(ref[name], abs=1e-4) if name == "limits" else pytest.approx(ref[name])), name
+    s.fps, s.error_bound, s.max_reprojection_px, s.align, s.up, s.ik_every_frame = 50.0, 0.02, 8.0, "keep", \
+        (0.0, 1.0, 0.0), True
     opts = props.options_from_settings(s)
-    for f in ("error_bound", "filter_strength", "ik_every_frame", "reach_tolerance", "align", "scale_mode"):
-        assert getattr(opts, f) == pytest.approx(getattr(ref, f)), f
-    # a changed bound reaches the solver in degrees
+    assert (opts.fps, opts.error_bound, opts.max_reprojection_px, opts.align, opts.up, opts.ik_every_frame) == (
+        50.0, pytest.approx(0.02), 8.0, "keep", (0.0, 1.0, 0.0), True)
+    assert props.options_from_settings(s, fps=24.0).fps == 24.0           # an operator's own Frame Rate wins
     s.limits.left_arm_theta2_max = math.radians(60.0)
     opts = props.options_from_settings(s)
     assert opts.limits.table[0, 1, 1] == pytest.approx(60.0, abs=1e-4)
     bpy.ops.er.reset_limits()
     assert math.degrees(s.limits.left_arm_theta2_max) == pytest.approx(90.0)
+    kin = ext_module("core.solver.kinematics")
+    np.testing.assert_allclose(kin.JointLimits.from_dict(props.limits_degrees(s.limits)).table,
+                               kin.JointLimits.paper().table, atol=1e-4)
+
+
+def _batch_option_flags():
+    parser = ext_module("addon.cli").build_parser()
+    retarget = parser._subparsers._group_actions[0].choices["retarget"]
+    return {a.dest: a.option_strings for a in retarget._actions}
+
+
+def test_every_spec_has_one_field_and_one_flag_in_each_command_line(ext):
+    """One option, one place: every spec is one panel field drawn once (in the Options panel, or the one OWN_PLACE
+    names), one flag of the batch and one of ``python -m core solve``, all named after it."""
+    import bpy
+
+    specs = ext_module("core.solver.options").SolveOptions.specs()
+    panels = ext_module("addon.retarget.panels")
+    s = bpy.context.scene.effector_retarget
+    drawn, bounds = {}, set()
+    for cls in panels.CLASSES:
+        if issubclass(cls, bpy.types.Panel):
+            log = {"props": [], "ops": [], "lists": []}
+            cls.draw(type("P", (), {"layout": _Layout(log)})(), bpy.context)
+            for data, prop in log["props"]:
+                if data == s and prop in specs:
+                    drawn.setdefault(prop, []).append(cls.__name__)
+                if data == s.limits:                         # the limits option is its table's fields
+                    drawn.setdefault("limits", []).append(cls.__name__) if not bounds else None
+                    bounds.add(prop)
+    assert drawn == {n: [panels.OWN_PLACE.get(n, "VIEW3D_PT_er_options")] for n in specs}
+    assert bounds == {p.identifier for p in s.limits.bl_rna.properties if p.identifier not in ("rna_type", "name")}
+    core_solve = ext_module("core.cli").build_parser()._subparsers._group_actions[0].choices["solve"]
+    core_flags = {a.dest: a.option_strings for a in core_solve._actions}
+    batch = _batch_option_flags()
+    for name in specs:
+        flag = "--" + name.replace("_", "-")
+        assert batch[name] == core_flags[name] == [flag], name
+    assert [d for d, f in batch.items() if f == ["--no-scale"]] == ["no_scale"]
+
+
+def test_no_addon_module_restates_an_option():
+    """The add-on declares no property of a solve option by hand: no ``*Property(...)`` annotation named after an
+    option and no property call labelled with an option's label (they come from option_property)."""
+    import ast
+
+    specs = ext_module("core.solver.options").SolveOptions.specs()
+    labels = {s.label for s in specs.values()}
+    bad = []
+    for path in sorted((ROOT / "addon").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and node.target.id in specs \
+                    and isinstance(node.value, ast.Call) and getattr(node.value.func, "id", "").endswith("Property"):
+                bad.append(f"{path.name}:{node.lineno}: {node.target.id} declared by hand")
+            if isinstance(node, ast.Call) and getattr(node.func, "id", "").endswith("Property"):
+                for kw in node.keywords:
+                    if kw.arg == "name" and isinstance(kw.value, ast.Constant) and kw.value.value in labels:
+                        bad.append(f"{path.name}:{node.lineno}: a property labelled {kw.value.value!r}")
+    assert bad == []
+
+
+def test_a_new_spec_gets_its_field_its_flags_and_its_value_without_another_edit(ext):
+    """Adding an option is adding its spec: the same generators give a new spec a registered panel property with its
+    label and range, a flag in the command line that parses back through option_argv, and its plain value."""
+    import argparse
+    import dataclasses
+
+    import bpy
+
+    opt_mod = ext_module("core.solver.options")
+    props = ext_module("addon.retarget.props")
+    cli_options = ext_module("core.cli.options")
+    fake = opt_mod.OptionSpec("float", "Smoothing Window", "seconds of the fake smoother", 0.25, unit="s", min=0.0,
+                              max=2.0, soft_max=1.0, name="smooth_window")
+    specs = dict(opt_mod.SolveOptions.specs(), smooth_window=fake)
+    group = type("ER_FakeOptions", (bpy.types.PropertyGroup,), {
+        "__annotations__": {n: props.option_property(sp) for n, sp in specs.items() if sp.kind != "limits"}})
+    bpy.utils.register_class(group)
+    try:
+        bpy.types.Scene.er_fake = bpy.props.PointerProperty(type=group)
+        rna = group.bl_rna.properties["smooth_window"]
+        assert rna.name == "Smoothing Window" and _approx(_rna_property(rna)) == _expected_property(fake)
+        bpy.context.scene.er_fake.smooth_window = 0.5
+        assert props.option_value(bpy.context.scene.er_fake, fake) == 0.5
+        del bpy.types.Scene.er_fake
+    finally:
+        bpy.utils.unregister_class(group)
+    p = argparse.ArgumentParser()
+    cli_options.add_option_arguments(p, specs)
+    args = p.parse_args(["--smooth-window", "0.5"])
+    assert cli_options.option_values(args, specs) == {"smooth_window": 0.5}
+    assert cli_options.option_argv(args, specs) == ["--smooth-window", "0.5"]
+    assert dataclasses.replace(fake, name="x").range_text() in p.format_help().replace("\n", " ")
 
 
 class _Layout:
@@ -198,10 +351,10 @@ def test_retarget_without_capture_names_what_to_set(ext):
     ob = basic_rig()
     bpy.context.scene.effector_retarget.armature = ob
     before = scene_state([ob.name])
-    with pytest.raises(RuntimeError, match="calibration and 2-D tracks, or a 3-D track file"):
+    with pytest.raises(RuntimeError, match=r"a capture needs Calibration and 2-D Tracks \(or 3-D Tracks\)"):
         bpy.ops.er.retarget()
     bpy.context.scene.effector_retarget.tracks3d_path = "/nonexistent/take.trc"
-    with pytest.raises(RuntimeError, match="does not exist: /nonexistent/take.trc"):
+    with pytest.raises(RuntimeError, match="/nonexistent/take.trc: no such file or folder"):
         bpy.ops.er.retarget()
     assert scene_state([ob.name]) == before
 
