@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from support import ROOT
+from core.cli.common import message
 from core.data import Capture
 from core.errors import CalibrationError, FormatError, InputError
 from core.formats import registry as R
@@ -22,46 +23,14 @@ from core.formats import write_calibration_opencv, write_calibration_toml, write
 from core.motion import load_motion
 from core.names import EFFECTORS
 from core.sample import make_motion, sample_capture
+from foreign_formats import EFFECTORS as WRITTEN_EFFECTORS, write_dlc_csv, write_mediapipe_json, write_openpose_coco
 
 CALISCOPE = ROOT / "tests" / "data" / "caliscope" / "config.toml"
-MEDIAPIPE_INDEX = {"Head": (0, 7, 8), "LeftHand": (15,), "RightHand": (16,), "LeftFoot": (27,), "RightFoot": (28,)}
-DLC_PARTS = ("nose", "left_wrist", "right_wrist", "left_ankle", "right_ankle")
-
-
-# -- writers of foreign formats, from their documented layouts ---------------------------------------------------
-
-def write_mediapipe_json(path, frames, pts, conf, size):
-    """MediaPipe Pose: one entry per frame, 33 landmarks in normalised image coordinates, visibility."""
-    w, h = size
-    out = []
-    for k, f in enumerate(frames):
-        lms = [{"x": 0.0, "y": 0.0, "z": 0.0, "visibility": 0.0} for _ in range(33)]
-        for e, name in enumerate(EFFECTORS):
-            if conf[k, e] > 0 and np.isfinite(pts[k, e]).all():
-                for i in MEDIAPIPE_INDEX[name]:
-                    lms[i] = {"x": pts[k, e, 0] / w, "y": pts[k, e, 1] / h, "z": 0.0, "visibility": conf[k, e]}
-        out.append({"frame": int(f), "landmarks": lms})
-    path.write_text(json.dumps(out))
-
-
-def write_dlc_csv(path, frames, pts, conf, parts=DLC_PARTS):
-    """DeepLabCut: scorer / bodyparts / coords header rows, then frame, x, y, likelihood per body part."""
-    rows = ["scorer," + ",".join(["DLC_resnet50_testshuffle1_1000"] * 15),
-            "bodyparts," + ",".join(p for p in parts for _ in range(3)),
-            "coords," + ",".join(["x", "y", "likelihood"] * 5)]
-    for k, f in enumerate(frames):
-        cells = []
-        for e in range(5):
-            seen = conf[k, e] > 0 and np.isfinite(pts[k, e]).all()
-            cells += [repr(float(pts[k, e, 0])), repr(float(pts[k, e, 1])), repr(float(conf[k, e]))] if seen \
-                else ["", "", ""]
-        rows.append(f"{int(f)}," + ",".join(cells))
-    path.write_text("\n".join(rows) + "\n")
-
-
+assert WRITTEN_EFFECTORS == EFFECTORS
 @pytest.fixture(scope="module")
 def take(tmp_path_factory):
-    """A synthetic 4 s stereo take written as a calibration + native 2-D CSV + MediaPipe JSON + DeepLabCut CSV."""
+    """A synthetic 4 s stereo take written as a calibration + native 2-D CSV + MediaPipe JSON + DeepLabCut CSV +
+    OpenPose COCO folders (tests/foreign_formats.py)."""
     d = tmp_path_factory.mktemp("take")
     cams, t2, _, _ = sample_capture(4.0, 60.0, seed=5)
     write_calibration_toml(cams, d / "calibration.toml")
@@ -72,6 +41,7 @@ def take(tmp_path_factory):
         write_mediapipe_json(d / "mp" / f"{cam.name}.json", t2.frames, t2.points[c], t2.confidence[c], cam.size)
         write_dlc_csv(d / "dlc" / f"{cam.name}DLC_resnet50_testshuffle1_1000.csv", t2.frames, t2.points[c],
                       t2.confidence[c])
+        write_openpose_coco(d / "op" / cam.name, cam.name, t2.frames, t2.points[c], t2.confidence[c])
     return {"dir": d, "cams": cams, "tracks2d": t2}
 
 
@@ -190,13 +160,40 @@ def test_deeplabcut_default_names_and_a_json_mapping(take, tmp_path):
     parts = ("vertex", "hand_l", "hand_r", "heel_l", "heel_r")
     for c, cam in enumerate(take["cams"]):
         write_dlc_csv(tmp_path / f"{cam.name}.csv", ref.frames, ref.points[c], ref.confidence[c], parts)
-    with pytest.raises(FormatError, match="no body part matches an effector"):
+    with pytest.raises(FormatError, match="no body part matches an effector.*give a mapping in option bodyparts") as e:
         R.load_capture(take["dir"] / "calibration.toml", sorted(tmp_path.glob("*.csv")))
+    assert e.value.option == "bodyparts" and "give a mapping in --bodyparts" in message(e.value)
     mapping = tmp_path / "map.json"
     mapping.write_text(json.dumps(dict(zip(EFFECTORS, parts))))
     cap = R.load_capture(take["dir"] / "calibration.toml", sorted(tmp_path.glob("cam*.csv")), bodyparts=mapping)
     np.testing.assert_array_equal(cap.tracks2d.points[seen], ref.points[seen])
     assert cap.tracks2d.meta["bodyparts"][take["cams"][0].name]["LeftHand"] == "handl"
+
+
+def test_openpose_folders_read_as_the_native_tracks(take):
+    """The COCO writer's folders (a folder of per-camera folders): the head is the mean of five equal points."""
+    ref = take["tracks2d"]
+    cap = R.load_capture(take["dir"] / "calibration.toml", take["dir"] / "op")
+    assert R.reader_for(take["dir"] / "op", "tracks2d").name == "openpose"
+    seen = ref.confidence > 0
+    assert list(cap.tracks2d.cameras) == list(ref.cameras)
+    np.testing.assert_array_equal(cap.tracks2d.confidence > 0, seen)
+    np.testing.assert_allclose(cap.tracks2d.points[seen], ref.points[seen], atol=1e-9)
+
+
+def test_kind_of_says_what_a_file_holds_from_its_content(tmp_path, take):
+    """What a file chooser's pick holds (the add-on's Import Capture "Auto"): by content, never by extension alone."""
+    d = take["dir"]
+    assert R.kind_of(d / "calibration.toml") == R.kind_of(CALISCOPE) == "calibration"
+    assert R.kind_of(d / "tracks2d.csv") == "tracks2d"                  # a CSV, but not 3-D tracks
+    assert R.kind_of(d / "mp") == R.kind_of(sorted((d / "mp").iterdir())) == "tracks2d"
+    assert R.kind_of(d / "dlc") == R.kind_of(d / "op") == R.kind_of(d / "op" / "cam_1") == "tracks2d"
+    write_tracks3d(make_motion(1.0, 30.0, seed=1), tmp_path / "walk.trc")
+    write_tracks3d(make_motion(1.0, 30.0, seed=1), tmp_path / "walk.csv")
+    assert R.kind_of(tmp_path / "walk.trc") == R.kind_of(tmp_path / "walk.csv") == "tracks3d"
+    (tmp_path / "odd.csv").write_text("a,b\n1,2\n")
+    assert R.kind_of(tmp_path / "odd.csv") is None and R.kind_of(tmp_path / "nowhere.csv") is None
+    assert R.file_glob() == ";".join(dict.fromkeys(g for k in R.KINDS for g in R.file_glob(k).split(";")))
 
 
 def _cli(*args):

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FormatError, InputError
+from ..errors import FormatError, InputError, option_ref
 from ..names import EFFECTORS
 from ..fileio import MAX_FRAME, MAX_PIXELS, canonical, check_magnitude, read_text
 from .mediapipe import _merge
@@ -106,7 +106,8 @@ def read_dlc_csv(path, mapping=None, individual: str | None = None, min_likeliho
                                   f"{', '.join(dict.fromkeys(parts))})", path=str(p))
     if not chosen:
         raise FormatError("no body part matches an effector (tried e.g. head/nose, left_wrist, left_ankle); give a "
-                          f"mapping (body parts here: {', '.join(list(dict.fromkeys(parts))[:12])})", path=str(p))
+                          f"mapping in {option_ref('bodyparts')} (body parts here: "
+                          f"{', '.join(list(dict.fromkeys(parts))[:12])})", path=str(p), option="bodyparts")
     body = rows[n:]
     F = len(body)
     if F == 0:
