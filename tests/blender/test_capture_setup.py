@@ -91,7 +91,8 @@ def _label(prop):
     """The label (RNA name) of a Capture Setup field: what the panel's messages say for its option."""
     import bpy
 
-    return bpy.types.ER_CaptureSetup.bl_rna.properties[prop].name
+    settings = bpy.types.Scene.bl_rna.properties["effector_retarget"].fixed_type
+    return settings.properties["capture_setup"].fixed_type.properties[prop].name
 
 
 def _clips():
